@@ -1,0 +1,107 @@
+"""Local thickness by maximal inscribed spheres (Hildebrand & Ruegsegger 1997).
+
+The local thickness at a point x of a structure X is the diameter of the largest sphere
+that contains x and fits inside X:
+
+    tau(x) = 2 max{ r : x in sph(p, r) subset X, p in X }
+
+Discretisation used here (voxel centres, spacing s along each axis):
+
+1. d(p) is the Euclidean distance from the centre of voxel p to the centre of the nearest
+   voxel outside X (``scipy.ndimage.distance_transform_edt`` with the physical spacing).
+   Every voxel whose centre lies strictly within d(p) of p belongs to X.
+2. The sphere of p is redundant when a neighbour q has d(q) >= d(p) + |p - q|: it then
+   lies inside the sphere of q (triangle inequality), so only the remaining *distance
+   ridge* is painted. This reduction is exact, not an approximation.
+3. Each ridge sphere paints tau = 2 d(p) - s_min onto the voxels whose centres lie strictly
+   inside it; the thickness map keeps the maximum. Subtracting one voxel puts the sphere's
+   surface on the boundary faces between voxels rather than on the outside voxels'
+   centres, so a plate of T voxels measures T (odd T) or T - 1 (even T) voxels.
+
+Outside the volume the structure is taken to continue (no padding): a strut cut by the
+volume of interest is not measured thinner than it is.
+
+The painting kernel is compiled with Numba and runs in parallel over z-slabs, each slab
+written by one thread only (no races). :func:`local_thickness_reference` is the plain
+NumPy oracle it is tested against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["local_thickness", "local_thickness_reference", "distance_ridge"]
+
+
+def _edt(mask: np.ndarray, spacing_mm: tuple[float, float, float]) -> np.ndarray:
+    """Distance from each True voxel to the nearest False voxel centre [mm], float64.
+
+    float64 because the painting test |x - p| < d(p) must not turn true on the boundary
+    voxel itself through rounding.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    return distance_transform_edt(mask, sampling=spacing_mm)
+
+
+def distance_ridge(dist: np.ndarray, spacing_mm: tuple[float, float, float]):
+    """Centres and radii of the spheres that are not inside a neighbour's sphere.
+
+    Args:
+        dist: distance map [mm], shape (nz, ny, nx), 0 outside the structure.
+        spacing_mm: voxel size along (z, y, x) [mm].
+
+    Returns:
+        (idx, radius): voxel indices, int32 shape (m, 3) in [z, y, x] order sorted by z,
+        and sphere radii d(p) [mm], float64 shape (m,).
+    """
+    from bonesph.morphometry._kernels import ridge_flags
+
+    sz, sy, sx = (float(s) for s in spacing_mm)
+    keep = ridge_flags(dist, sz, sy, sx)
+    idx = np.argwhere(keep).astype(np.int32)  # raster order: sorted by z
+    return idx, dist[keep]
+
+
+def local_thickness(mask: np.ndarray, spacing_mm: tuple[float, float, float]) -> np.ndarray:
+    """Local thickness map of a binary structure.
+
+    Args:
+        mask: True inside the structure, shape (nz, ny, nx).
+        spacing_mm: voxel size along (z, y, x) [mm].
+
+    Returns:
+        Thickness tau(x) [mm] (sphere diameter), float32 shape (nz, ny, nx); 0 outside
+        the structure.
+    """
+    from bonesph.morphometry._kernels import paint_spheres
+
+    mask = np.asarray(mask, dtype=bool)
+    dist = _edt(mask, spacing_mm)
+    idx, radius = distance_ridge(dist, spacing_mm)
+    out = np.zeros(mask.shape, dtype=np.float32)
+    if idx.shape[0] == 0:
+        return out
+    s_min = float(min(spacing_mm))
+    sz, sy, sx = (float(s) for s in spacing_mm)
+    paint_spheres(out, idx, radius, s_min, sz, sy, sx)
+    return out
+
+
+def local_thickness_reference(mask: np.ndarray, spacing_mm: tuple[float, float, float]) -> np.ndarray:
+    """Brute-force NumPy local thickness with the same discretisation (small volumes only).
+
+    Paints the sphere of *every* structure voxel (no ridge reduction), so it also checks
+    that the ridge reduction loses nothing.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    dist = _edt(mask, spacing_mm)
+    s_min = float(min(spacing_mm))
+    out = np.zeros(mask.shape, dtype=np.float32)
+    grid = np.indices(mask.shape).reshape(3, -1).T.astype(np.float64) * np.asarray(spacing_mm)
+    for p in np.argwhere(mask):
+        r = float(dist[tuple(p)])
+        d2 = ((grid - p * np.asarray(spacing_mm)) ** 2).sum(axis=1).reshape(mask.shape)
+        inside = d2 < r * r * (1.0 - 1e-9)  # same strict test as the compiled kernel
+        np.maximum(out, np.where(inside, np.float32(2 * r - s_min), 0).astype(np.float32), out=out)
+    return out
