@@ -48,8 +48,8 @@ def ridge_flags(dist, sz, sy, sx):
 
 
 @nb.njit(parallel=True, cache=True)
-def paint_spheres(out, idx, radius, s_min, sz, sy, sx):
-    """out[x] = max(out[x], 2 r_p - s_min) for voxels x strictly inside sphere (p, r_p).
+def paint_spheres(out, idx, radius, sz, sy, sx):
+    """out[x] = max(out[x], 2 r_p) for voxels x strictly inside sphere (p, r_p).
 
     ``idx`` is sorted by z; the volume is split into z-slabs and each slab is written by
     one thread only, so the maximum needs no atomics.
@@ -74,7 +74,7 @@ def paint_spheres(out, idx, radius, s_min, sz, sy, sx):
             # strict inclusion; the relative 1e-9 keeps a boundary voxel at exactly d(p)
             # out under rounding
             r2 = r * r * (1.0 - 1e-9)
-            tau = np.float32(2.0 * r - s_min)
+            tau = np.float32(2.0 * r)
             rk = int(r / sz)
             rj = int(r / sy)
             ri = int(r / sx)

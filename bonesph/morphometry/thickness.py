@@ -13,10 +13,12 @@ Discretisation used here (voxel centres, spacing s along each axis):
 2. The sphere of p is redundant when a neighbour q has d(q) >= d(p) + |p - q|: it then
    lies inside the sphere of q (triangle inequality), so only the remaining *distance
    ridge* is painted. This reduction is exact, not an approximation.
-3. Each ridge sphere paints tau = 2 d(p) - s_min onto the voxels whose centres lie strictly
-   inside it; the thickness map keeps the maximum. Subtracting one voxel puts the sphere's
-   surface on the boundary faces between voxels rather than on the outside voxels'
-   centres, so a plate of T voxels measures T (odd T) or T - 1 (even T) voxels.
+3. Each ridge sphere paints tau = 2 d(p) onto the voxels whose centres lie strictly inside
+   it; the thickness map keeps the maximum. The sphere reaches the centres of the nearest
+   outside voxels, so a plate of T voxels measures T (even T) or T + 1 (odd T) voxels, and
+   a voxel-centred rod or ball of diameter D within one voxel of D. (Subtracting one
+   voxel, tau = 2 d - s, is exact for odd plates but 1-2 voxels low on rods and balls
+   placed off the grid; 2 d has the smaller worst case, measured in the tests.)
 
 Outside the volume the structure is taken to continue (no padding): a strut cut by the
 volume of interest is not measured thinner than it is.
@@ -82,9 +84,8 @@ def local_thickness(mask: np.ndarray, spacing_mm: tuple[float, float, float]) ->
     out = np.zeros(mask.shape, dtype=np.float32)
     if idx.shape[0] == 0:
         return out
-    s_min = float(min(spacing_mm))
     sz, sy, sx = (float(s) for s in spacing_mm)
-    paint_spheres(out, idx, radius, s_min, sz, sy, sx)
+    paint_spheres(out, idx, radius, sz, sy, sx)
     return out
 
 
@@ -96,12 +97,11 @@ def local_thickness_reference(mask: np.ndarray, spacing_mm: tuple[float, float, 
     """
     mask = np.asarray(mask, dtype=bool)
     dist = _edt(mask, spacing_mm)
-    s_min = float(min(spacing_mm))
     out = np.zeros(mask.shape, dtype=np.float32)
     grid = np.indices(mask.shape).reshape(3, -1).T.astype(np.float64) * np.asarray(spacing_mm)
     for p in np.argwhere(mask):
         r = float(dist[tuple(p)])
         d2 = ((grid - p * np.asarray(spacing_mm)) ** 2).sum(axis=1).reshape(mask.shape)
         inside = d2 < r * r * (1.0 - 1e-9)  # same strict test as the compiled kernel
-        np.maximum(out, np.where(inside, np.float32(2 * r - s_min), 0).astype(np.float32), out=out)
+        np.maximum(out, np.where(inside, np.float32(2 * r), 0).astype(np.float32), out=out)
     return out

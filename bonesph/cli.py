@@ -1,0 +1,297 @@
+"""The ``bonesph`` command line: a thin layer over the Python API.
+
+Every user-fixable problem raises :class:`bonesph.errors.InputError`; :func:`main` prints
+it with its fix and exits with code 2, leaving no partial output behind (all writers
+write to a temporary name and rename).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from bonesph.errors import EXIT_INPUT_ERROR, InputError
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="bonesph",
+    help="Implant indentation of trabecular bone with SPH. Units: mm, N, MPa, s, tonne.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+specimen_app = typer.Typer(help="Build and inspect particle specimens (scan or synthetic bone -> particles).",
+                           no_args_is_help=True)
+app.add_typer(specimen_app, name="specimen")
+
+
+def _command_line() -> str:
+    return "bonesph " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _progress(description: str):
+    """A rich progress bar on a terminal, plain log lines otherwise; yields update(done, total)."""
+    from bonesph.io.progress import progress_reporter
+
+    return progress_reporter(description)
+
+
+def _print_json(obj) -> None:
+    typer.echo(json.dumps(obj, indent=2, default=_json_default))
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (tuple, set)):
+        return list(o)
+    return str(o)
+
+
+@specimen_app.command("from-scan")
+def specimen_from_scan_cmd(
+    volume: Path = typer.Argument(..., help="Scan: .nrrd/.nhdr, .nii(.gz), .mhd/.mha, DICOM folder, "
+                                  "TIFF (multipage or slice folder), SkyScan folder with *_rec.log, .mat, .npy."),
+    out: Path = typer.Option(..., "--out", "-o", help="Specimen file to write (.h5)."),
+    window: Optional[tuple[float, float]] = typer.Option(None, "--window", help="Greyscale window LO HI counted "
+                                                         "as bone, inclusive (the study: 75 255 on 8 bit)."),
+    otsu: bool = typer.Option(False, "--otsu", help="Segment by Otsu's threshold instead of a window."),
+    pool: int = typer.Option(8, "--pool", help="Pooling group edge n [voxels]; particle spacing = n x voxel size."),
+    fill_fraction: float = typer.Option(0.5, "--fill-fraction", help="A group becomes a particle when its bone "
+                                        "fraction exceeds this [-]."),
+    resin_mm: float = typer.Option(0.0, "--resin-mm", help="Resin jacket thickness on the four sides [mm]."),
+    resin_bottom: bool = typer.Option(False, "--resin-bottom", help="Also put a resin layer under the bottom face."),
+    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
+                                               "(overrides the header; required when the file has none)."),
+    variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = typer.Option(
+        None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open]."),
+    vtp: Optional[Path] = typer.Option(None, "--vtp", help="Also export the particles for ParaView (.vtp)."),
+    morphometry: Optional[bool] = typer.Option(None, "--morphometry/--no-morphometry",
+                                               help="Measure the segmented scan (default: when under 150 M voxels)."),
+) -> None:
+    """Turn a microCT scan into an SPH particle specimen (the study's n x n x n pooling rule)."""
+    from bonesph.io.specimen_file import save_specimen
+    from bonesph.specimen.build import PoolingOptions, specimen_from_scan
+
+    _check_out_suffix(out)
+    with _progress("pooling voxels") as update:
+        spec, morph = specimen_from_scan(
+            volume, window=window, otsu=otsu,
+            options=PoolingOptions(group=pool, fill_fraction=fill_fraction, resin_mm=resin_mm,
+                                   resin_bottom=resin_bottom),
+            voxel_size_mm=voxel_size, variable=variable, crop_box=crop_box, with_morphometry=morphometry,
+            provenance={"command": _command_line()}, progress=update)
+    save_specimen(out, spec)
+    if vtp is not None:
+        from bonesph.io.specimen_vtk import export_specimen_vtp
+
+        export_specimen_vtp(vtp, spec)
+    _report_specimen(spec, out)
+
+
+@specimen_app.command("synthetic")
+def specimen_synthetic_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Specimen file to write (.h5)."),
+    bv_tv: Optional[float] = typer.Option(None, "--bv-tv", help="Target bone volume fraction BV/TV [-], e.g. 0.18."),
+    tb_th: Optional[float] = typer.Option(None, "--tb-th", help="Target trabecular thickness Tb.Th [mm]."),
+    tb_sp: Optional[float] = typer.Option(None, "--tb-sp", help="Target trabecular separation Tb.Sp [mm]."),
+    specimen: Optional[int] = typer.Option(None, "--specimen", help="Take BV/TV, Tb.Th, Tb.Sp from row N of "
+                                           "specimens.csv instead."),
+    specimens_csv: Optional[Path] = typer.Option(None, "--specimens-csv", help="Morphometry table for "
+                                                 "--specimen (default: ../shared/data/specimens.csv)."),
+    size: tuple[float, float, float] = typer.Option((10.0, 10.0, 20.0), "--size", help="Block size X Y Z [mm]; "
+                                                    "z is the indentation axis."),
+    voxel_size: float = typer.Option(0.03466, "--voxel-size", help="Voxel size of the generated volume [mm]."),
+    anisotropy: float = typer.Option(1.0, "--anisotropy", help="Elongation of the structure along z [-] (1 = isotropic)."),
+    seed: int = typer.Option(0, "--seed", help="Random seed; the same seed gives the same bone, bit for bit."),
+    pool: int = typer.Option(4, "--pool", help="Pooling group edge n [voxels] (4 x 0.03466 mm = the study's 0.1386 mm)."),
+    fill_fraction: float = typer.Option(0.5, "--fill-fraction", help="Bone fraction above which a group becomes "
+                                        "a particle [-]."),
+    resin_mm: float = typer.Option(0.0, "--resin-mm", help="Resin jacket thickness on the four sides [mm]."),
+    resin_bottom: bool = typer.Option(False, "--resin-bottom", help="Also put a resin layer under the bottom face."),
+    volume_out: Optional[Path] = typer.Option(None, "--volume-out", help="Also save the voxel volume (.nrrd)."),
+    vtp: Optional[Path] = typer.Option(None, "--vtp", help="Also export the particles for ParaView (.vtp)."),
+) -> None:
+    """Generate synthetic trabecular bone to a target morphometry and turn it into a specimen."""
+    from bonesph.io.specimen_file import save_specimen
+    from bonesph.specimen.build import PoolingOptions, specimen_from_volume
+    from bonesph.specimen.segmentation import Segmentation
+    from bonesph.specimen.synthetic import BoneTargets, generate, targets_from_specimens_csv
+
+    _check_out_suffix(out)
+    if specimen is not None:
+        if any(v is not None for v in (bv_tv, tb_th, tb_sp)):
+            raise InputError("--specimen was given together with --bv-tv/--tb-th/--tb-sp",
+                             "give either --specimen N or the three targets")
+        csv = specimens_csv or default_specimens_csv()
+        targets = targets_from_specimens_csv(csv, specimen)
+        if anisotropy != 1.0:
+            targets = BoneTargets(bv_tv=targets.bv_tv, tb_th_mm=targets.tb_th_mm, tb_sp_mm=targets.tb_sp_mm,
+                                  anisotropy=anisotropy)
+    else:
+        missing = [n for n, v in (("--bv-tv", bv_tv), ("--tb-th", tb_th), ("--tb-sp", tb_sp)) if v is None]
+        if missing:
+            raise InputError(f"missing target(s): {', '.join(missing)}",
+                             "give --bv-tv F --tb-th MM --tb-sp MM, or --specimen N")
+        targets = BoneTargets(bv_tv=bv_tv, tb_th_mm=tb_th, tb_sp_mm=tb_sp, anisotropy=anisotropy)
+    with _progress("generating bone") as update:
+        result = generate(targets, size_mm=size, voxel_size_mm=voxel_size, seed=seed, progress=update)
+    vol = result.volume
+    if volume_out is not None:
+        from bonesph.io.readers import write_nrrd
+
+        write_nrrd(volume_out, vol)
+    with _progress("pooling voxels") as update:
+        spec = specimen_from_volume(
+            vol, Segmentation(lo=1, hi=1, method="binary"),
+            PoolingOptions(group=pool, fill_fraction=fill_fraction, resin_mm=resin_mm, resin_bottom=resin_bottom),
+            morphometry=result.measured,
+            provenance={"command": _command_line(), "targets": vars(targets) if hasattr(targets, "__dict__")
+                        else str(targets), "seed": seed, "generator_knobs": result.knobs},
+            progress=update)
+    save_specimen(out, spec)
+    if vtp is not None:
+        from bonesph.io.specimen_vtk import export_specimen_vtp
+
+        export_specimen_vtp(vtp, spec)
+    _report_specimen(spec, out)
+
+
+@specimen_app.command("info")
+def specimen_info_cmd(
+    specimen: Path = typer.Argument(..., help="Specimen file (.h5)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (counts, spacing [mm], bounds [mm])."),
+) -> None:
+    """Describe a specimen: particle count, spacing [mm], bounds [mm], particles per material."""
+    from bonesph.io.specimen_file import load_specimen
+
+    spec = load_specimen(specimen)
+    if as_json:
+        _print_json(spec.summary())
+    else:
+        _report_specimen(spec, specimen)
+
+
+@specimen_app.command("export-vtp")
+def specimen_export_cmd(
+    specimen: Path = typer.Argument(..., help="Specimen file (.h5)."),
+    out: Path = typer.Argument(..., help="ParaView file to write (.vtp)."),
+) -> None:
+    """Export a specimen's particles for ParaView (.vtp) with material id, volume and bone fraction."""
+    from bonesph.io.specimen_file import load_specimen
+    from bonesph.io.specimen_vtk import export_specimen_vtp
+
+    export_specimen_vtp(out, load_specimen(specimen))
+    typer.echo(f"wrote {out}")
+
+
+@app.command("morphometry")
+def morphometry_cmd(
+    volume: Path = typer.Argument(..., help="Volume file or slice folder (binary, or greyscale with --window/--otsu)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object: bv_tv [-], tb_th_mm, tb_sp_mm, "
+                                 "tb_n_per_mm."),
+    window: Optional[tuple[float, float]] = typer.Option(None, "--window", help="Greyscale window LO HI "
+                                                         "counted as bone, inclusive."),
+    otsu: bool = typer.Option(False, "--otsu", help="Segment by Otsu's threshold."),
+    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
+                                               "(overrides the header)."),
+    variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = typer.Option(
+        None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open]."),
+) -> None:
+    """BV/TV, Tb.Th and Tb.Sp (maximal spheres, Hildebrand & Ruegsegger 1997) and Tb.N, in mm."""
+    from bonesph.io.readers import read_volume
+    from bonesph.morphometry.metrics import measure
+    from bonesph.specimen.segmentation import crop, resolve_segmentation, segment
+
+    vol = crop(read_volume(volume, voxel_size_mm=voxel_size, variable=variable), crop_box)
+    seg = resolve_segmentation(vol, window=window, otsu=otsu)
+    m = measure(segment(vol, seg).data, vol.spacing_mm, source=vol.source)
+    if as_json:
+        _print_json(m.as_dict())
+        return
+    typer.echo(f"{vol.source}  ({vol.shape[2]} x {vol.shape[1]} x {vol.shape[0]} voxels x y z, "
+               f"voxel {vol.spacing_mm[0]:.5g} mm)")
+    typer.echo(f"  BV/TV  {m.bv_tv * 100:8.2f} %")
+    typer.echo(f"  Tb.Th  {m.tb_th_mm:8.4f} mm")
+    typer.echo(f"  Tb.Sp  {m.tb_sp_mm:8.4f} mm")
+    typer.echo(f"  Tb.N   {m.tb_n_per_mm:8.4f} /mm  (BV/TV / Tb.Th)")
+
+
+@app.command("demo")
+def demo_cmd(
+    out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),
+) -> None:
+    """The built-in default case: a synthetic specimen-1-like block -> morphometry -> particles -> files."""
+    from bonesph.experiment.demo import run_demo
+
+    run_demo(out, echo=typer.echo)
+
+
+def default_specimens_csv() -> Path:
+    """The study's morphometry table beside the checkout (../shared/data/specimens.csv)."""
+    here = Path(__file__).resolve().parents[1]
+    for cand in (Path.cwd() / ".." / "shared" / "data" / "specimens.csv",
+                 here.parent / "shared" / "data" / "specimens.csv"):
+        if cand.is_file():
+            return cand.resolve()
+    raise InputError("specimens.csv was not found at ../shared/data/specimens.csv",
+                     "give its path with --specimens-csv FILE")
+
+
+def _check_out_suffix(out: Path) -> None:
+    if out.suffix.lower() not in (".h5", ".hdf5"):
+        raise InputError(f"--out {out}: specimen files are HDF5", "give a file name ending in .h5")
+
+
+def _report_specimen(spec, path) -> None:
+    s = spec.summary()
+    per = ", ".join(f"{k} {v}" for k, v in s["particles_per_material"].items())
+    lo, hi = s["bounds_mm"]
+    typer.echo(f"{path}: {s['particle_count']} particles ({per}), spacing {spec.spacing_mm[0]:.5g} mm")
+    typer.echo("  bounds [mm]: x {:.3f}..{:.3f}  y {:.3f}..{:.3f}  z {:.3f}..{:.3f}".format(
+        lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]))
+    morph = spec.provenance.get("morphometry")
+    if morph:
+        typer.echo("  morphometry: BV/TV {:.2f} %, Tb.Th {:.4f} mm, Tb.Sp {:.4f} mm, Tb.N {:.3f} /mm".format(
+            morph["bv_tv"] * 100, morph["tb_th_mm"], morph["tb_sp_mm"], morph["tb_n_per_mm"]))
+
+
+def main() -> None:
+    """Entry point: run the app, turning InputError into a message and exit code 2."""
+    try:
+        rc = app(standalone_mode=False)
+        if isinstance(rc, int) and rc != 0:
+            sys.exit(rc)
+    except InputError as exc:
+        typer.echo(f"error: {exc.problem}", err=True)
+        if exc.fix:
+            typer.echo(f"  fix: {exc.fix}", err=True)
+        sys.exit(EXIT_INPUT_ERROR)
+    except KeyboardInterrupt:
+        typer.echo("interrupted: nothing half-written was left behind", err=True)
+        sys.exit(130)
+    except Exception as exc:  # click's own usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        if isinstance(exc, click.exceptions.Exit):
+            sys.exit(exc.exit_code)
+        if isinstance(exc, click.exceptions.Abort):
+            sys.exit(130)
+        raise
+
+
+if __name__ == "__main__":
+    main()
