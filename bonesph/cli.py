@@ -25,9 +25,10 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts carry units in [brackets]; show them literally
 )
 specimen_app = typer.Typer(help="Build and inspect particle specimens (scan or synthetic bone -> particles).",
-                           no_args_is_help=True)
+                           no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(specimen_app, name="specimen")
 
 

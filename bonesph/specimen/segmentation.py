@@ -95,8 +95,9 @@ def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None =
         return Segmentation(lo=np.nextafter(t, np.inf) if not np.issubdtype(data.dtype, np.integer) else t + 1,
                             hi=dmax, method="otsu")
     if window is None:
-        if dmin >= 0 and dmax <= 1 and np.all((data == 0) | (data == 1)):
-            return Segmentation(lo=1, hi=1, method="binary")
+        if dmin == 0 and dmax > 0 and np.all((data == 0) | (data == dmax)):
+            # Two-level data (0/1, 0/255): already segmented, bone = the non-zero level.
+            return Segmentation(lo=dmax, hi=dmax, method="window")
         raise InputError(
             f"{volume.source}: greyscale data (range {dmin:g}-{dmax:g}) need a segmentation",
             "pass --window LO HI (the study used --window 75 255 on 8-bit scans) or --otsu",

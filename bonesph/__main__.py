@@ -1,0 +1,5 @@
+"""``python -m bonesph`` = the ``bonesph`` command."""
+
+from bonesph.cli import main
+
+main()

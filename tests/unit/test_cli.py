@@ -1,0 +1,105 @@
+"""The command line as a user meets it: exit codes, JSON output, no partial files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def bonesph(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "bonesph", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+@pytest.fixture
+def scan(tmp_path):
+    """A 32^3 8-bit greyscale 'scan' with plates along z, 0.02 mm voxels, as NRRD."""
+    import SimpleITK as sitk
+
+    data = np.full((32, 32, 32), 30, np.uint8)
+    for k in range(1, 32, 8):
+        data[:, :, k:k + 3] = 200
+    img = sitk.GetImageFromArray(data)
+    img.SetSpacing((0.02, 0.02, 0.02))
+    path = tmp_path / "scan.nrrd"
+    sitk.WriteImage(img, str(path))
+    return path
+
+
+def test_help_lists_commands_with_units():
+    r = bonesph("--help")
+    assert r.returncode == 0
+    for cmd in ("specimen", "morphometry", "demo"):
+        assert cmd in r.stdout
+    r = bonesph("specimen", "from-scan", "--help")
+    assert r.returncode == 0 and "[mm]" in r.stdout and "--fill-fraction" in r.stdout
+    assert "[mm]" in bonesph("specimen", "synthetic", "--help").stdout
+    assert "[mm]" in bonesph("morphometry", "--help").stdout
+
+
+def test_from_scan_then_info_json(scan, tmp_path):
+    out = tmp_path / "spec.h5"
+    r = bonesph("specimen", "from-scan", scan, "--out", out, "--window", 75, 255, "--pool", 4,
+                "--resin-mm", 0.08, "--vtp", tmp_path / "spec.vtp")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(bonesph("specimen", "info", out, "--json").stdout)
+    assert info["spacing_mm"] == pytest.approx(0.08)
+    # Plates 3 voxels wide in groups of 4: groups holding 3/4 bone become particles.
+    assert info["particles_per_material"]["bone"] == 8 * 8 * 4
+    assert info["particles_per_material"]["resin"] > 0
+    assert info["particle_count"] == sum(info["particles_per_material"].values())
+    assert len(info["bounds_mm"]) == 2
+    assert "from-scan" in info["provenance"]["command"]
+    assert (tmp_path / "spec.vtp").is_file()
+
+
+def test_morphometry_json_on_plates(scan):
+    r = bonesph("morphometry", scan, "--window", 75, 255, "--json")
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    assert set(m) >= {"bv_tv", "tb_th_mm", "tb_sp_mm", "tb_n_per_mm"}
+    assert m["bv_tv"] == pytest.approx(12 / 32)
+    # Plates of 3 voxels (0.06 mm): odd plates measure T + 1 voxels = 0.08 mm (see thickness.py).
+    assert abs(m["tb_th_mm"] - 0.06) <= 0.02 + 1e-6
+
+
+@pytest.mark.parametrize("case", ["missing", "no_voxel", "two_d", "window", "small", "suffix", "empty"])
+def test_bad_input_exit_2_and_no_output(case, tmp_path, scan):
+    out = tmp_path / "out.h5"
+    if case == "missing":
+        args = [tmp_path / "nope.nrrd", "--window", 75, 255]
+    elif case == "no_voxel":
+        p = tmp_path / "v.npy"
+        np.save(p, np.zeros((8, 8, 8), np.uint8))
+        args = [p, "--window", 75, 255]
+    elif case == "two_d":
+        p = tmp_path / "v2.npy"
+        np.save(p, np.zeros((8, 8), np.uint8))
+        args = [p, "--voxel-size", 0.01, "--window", 75, 255]
+    elif case == "window":
+        args = [scan, "--window", 250, 255]
+    elif case == "small":
+        args = [scan, "--window", 75, 255, "--pool", 64]
+    elif case == "suffix":
+        out = tmp_path / "out.txt"
+        args = [scan, "--window", 75, 255]
+    else:
+        p = tmp_path / "e.npy"
+        np.save(p, np.full((8, 8, 8), 10, np.uint8))
+        args = [p, "--voxel-size", 0.01, "--window", 5, 10, "--no-morphometry"]  # all bone
+    r = bonesph("specimen", "from-scan", *args, "--out", out)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.startswith("error:") and "fix:" in r.stderr
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_missing_voxel_size_message_says_how(tmp_path):
+    p = tmp_path / "v.npy"
+    np.save(p, np.zeros((8, 8, 8), np.uint8))
+    r = bonesph("morphometry", p, "--window", 1, 255)
+    assert r.returncode == 2 and "--voxel-size" in r.stderr
