@@ -1,0 +1,201 @@
+"""The frozen solver model (what does not change during a run) and the mutable state.
+
+:class:`Model` holds masses, the rest configuration, per-material index sets with their
+packed parameters, boundary-condition sets, the indenter and the settings. :class:`State`
+holds what a step advances: positions, half-step velocities, density, stress, material
+internal variables, accelerations, time, indenter displacement and the energy ledger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from bonesph.errors import InputError
+from bonesph.sph.settings import SolverSettings
+
+__all__ = ["MaterialBlock", "Loading", "Model", "State", "ENERGY_TERMS", "build_model"]
+
+#: Energy ledger entries [mJ], accumulated in float64 (see Solver.energy_balance).
+ENERGY_TERMS = (
+    "kinetic",              # 1/2 m v^2 at the latest half step
+    "internal",             # int sigma : D dV dt (elastic + plastic)
+    "plastic_dissipation",  # int sigma : D_p dV dt (from the material laws)
+    "viscous_dissipation",  # artificial viscosity
+    "artificial_stress_work",  # work done by the artificial-stress forces on the particles
+    "damping_dissipation",  # mass-proportional damping
+    "contact_work",         # work of the contact forces on the particles
+    "friction_dissipation",  # tangential contact forces x slip
+    "external_work",        # work of the indenter (F . v_indenter) and of prescribed BCs
+)
+
+
+@dataclass(frozen=True, eq=False)
+class MaterialBlock:
+    """One material and the particles made of it.
+
+    Attributes:
+        name: 'bone', 'resin', ...
+        module: the material module (elastic, softened_von_mises, resin).
+        params: its parameter dataclass.
+        packed: the parameter vector of its compiled kernels.
+        idx: indices of its particles, int64.
+    """
+
+    name: str
+    module: ModuleType
+    params: Any
+    packed: np.ndarray
+    idx: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class Loading:
+    """Displacement control of the indenter and kinematic boundary conditions.
+
+    Attributes:
+        indenter: a :class:`bonesph.sph.indenters.Indenter` or None.
+        indenter_speed_mm_s: speed along +z once the ramp is over [mm/s].
+        ramp_time_s: the speed rises smoothly (half sine) from 0 over this time [s].
+        friction_coefficient: Coulomb mu between indenter and particles.
+        contact_stiffness_n_per_mm: penalty stiffness k_n [N/mm].
+        contact_radius_mm: particles interact when phi < this (default half a spacing).
+        fixed: indices of particles held fixed (v = 0), int64.
+        prescribed: indices of particles with prescribed velocity, int64.
+        prescribed_velocity: their velocity [mm/s], shape (len(prescribed), 3) or (3,).
+    """
+
+    indenter: Any = None
+    indenter_speed_mm_s: float = 0.0
+    ramp_time_s: float = 0.0
+    friction_coefficient: float = 0.0
+    contact_stiffness_n_per_mm: float = 0.0
+    contact_radius_mm: float = 0.0
+    fixed: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    prescribed: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    prescribed_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def indenter_velocity(self, t: float) -> float:
+        """Indenter speed at time t [mm/s] (half-sine ramp, then constant)."""
+        if self.ramp_time_s > 0 and t < self.ramp_time_s:
+            return self.indenter_speed_mm_s * 0.5 * (1 - np.cos(np.pi * t / self.ramp_time_s))
+        return self.indenter_speed_mm_s
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Model:
+    """Everything about a run that does not change while it runs."""
+
+    x0: np.ndarray
+    volume0: np.ndarray
+    rho0: np.ndarray
+    mass: np.ndarray
+    spacing_mm: float
+    h: float
+    materials: tuple[MaterialBlock, ...]
+    n_state: int
+    c_sound: np.ndarray
+    settings: SolverSettings
+    loading: Loading
+    domain_lo: np.ndarray
+    domain_hi: np.ndarray
+    w_dp: float
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return int(self.x0.shape[0])
+
+
+@dataclass(eq=False)
+class State:
+    """What a step advances (arrays are advanced in place; :meth:`copy` for checkpoints).
+
+    Attributes:
+        x: positions [mm] (n, 3) at t.
+        v: velocities [mm/s] (n, 3) at t - dt/2 (leapfrog).
+        rho: density [t/mm^3] (n,).
+        sig: Cauchy stress [MPa] (n, 3, 3).
+        mat: material internal variables (n, n_state) (e.g. equivalent plastic strain).
+        acc: accelerations [mm/s^2] (n, 3) at t.
+        f_contact: contact forces on the particles [N] (n, 3) at t.
+        t: time [s]; step: step count; dt: last step [s].
+        indenter_offset_mm: indenter displacement along +z from its start [mm].
+        indenter_force_n: force the bone exerts on the indenter along -z, i.e. the
+            indentation force (positive when pushing in) [N].
+        energy: the ledger (ENERGY_TERMS) [mJ].
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    rho: np.ndarray
+    sig: np.ndarray
+    mat: np.ndarray
+    acc: np.ndarray
+    f_contact: np.ndarray
+    t: float = 0.0
+    step: int = 0
+    dt: float = 0.0
+    indenter_offset_mm: float = 0.0
+    indenter_force_n: float = 0.0
+    n_contact: int = 0
+    energy: dict = field(default_factory=lambda: {k: 0.0 for k in ENERGY_TERMS})
+
+    def copy(self) -> "State":
+        """A deep copy (checkpoints, resume tests)."""
+        kw = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
+        kw["energy"] = dict(self.energy)
+        return State(**kw)
+
+
+def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tuple[str, ModuleType, Any, np.ndarray]],
+                settings: SolverSettings = SolverSettings(), loading: Loading = Loading(),
+                volumes: np.ndarray | None = None, domain_margin_mm: float | None = None) -> Model:
+    """Assemble a :class:`Model` from particle positions and material assignments.
+
+    Args:
+        positions: particle centres [mm], (n, 3).
+        spacing_mm: particle spacing dx [mm] (h = h_factor dx).
+        materials: (name, module, params, indices) for each material; every particle in
+            exactly one.
+        settings: solver settings.
+        loading: indenter and boundary conditions.
+        volumes: particle volumes [mm^3] (default dx^3).
+        domain_margin_mm: particles beyond the initial bounding box by more than this
+            stop the run (default 20 spacings).
+
+    Raises:
+        InputError: a particle in no material or in two.
+    """
+    from bonesph.sph.kernels import KERNEL_IDS, kernel_reference
+
+    x0 = np.ascontiguousarray(positions, dtype=np.float64)
+    n = x0.shape[0]
+    owner = np.full(n, -1)
+    blocks = []
+    n_state = 1
+    for k, (name, module, params, idx) in enumerate(materials):
+        idx = np.asarray(idx, dtype=np.int64)
+        if np.any(owner[idx] >= 0):
+            raise InputError(f"material {name!r}: some particles already belong to another material",
+                             "give each particle exactly one material")
+        owner[idx] = k
+        blocks.append(MaterialBlock(name=name, module=module, params=params, packed=module.pack(params), idx=idx))
+        n_state = max(n_state, int(module.N_STATE))
+    if np.any(owner < 0):
+        raise InputError(f"{int((owner < 0).sum())} particles have no material", "assign every particle a material")
+    vol = np.full(n, spacing_mm**3) if volumes is None else np.asarray(volumes, dtype=np.float64)
+    rho0 = np.empty(n)
+    c = np.empty(n)
+    for b in blocks:
+        rho0[b.idx] = b.params.density_t_per_mm3 * settings.mass_scaling
+        c[b.idx] = b.params.wave_speed / np.sqrt(settings.mass_scaling)
+    h = settings.h_factor * spacing_mm
+    w_dp = float(kernel_reference(settings.kernel, np.array([spacing_mm]), h)[0][0])
+    margin = 20 * spacing_mm if domain_margin_mm is None else domain_margin_mm
+    return Model(x0=x0, volume0=vol, rho0=rho0, mass=rho0 * vol, spacing_mm=float(spacing_mm), h=float(h),
+                 materials=tuple(blocks), n_state=n_state, c_sound=c, settings=settings, loading=loading,
+                 domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp)

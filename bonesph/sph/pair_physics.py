@@ -1,0 +1,120 @@
+"""Small single-source physics functions used inside the pair and particle loops.
+
+Each compiles with ``numba.njit`` (CPU) and ``numba.cuda.jit(device=True)`` (GPU) through
+:func:`bonesph.sph.backend.compile_family`: no allocation, scratch arrays passed in.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "artificial_stress_tensor"]
+
+
+def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta):
+    """Monaghan (1992) artificial viscosity Pi_ij [mm^5/(t s^2) = MPa/(t/mm^3)^... i.e. stress/rho^2 x rho]:
+
+        mu_ij = h v_ij . x_ij / (r_ij^2 + 0.01 h^2)     if v_ij . x_ij < 0, else Pi = 0
+        Pi_ij = (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij
+
+    with c_ij, rho_ij the pair means. Enters the momentum equation like p/rho^2.
+    """
+    vr = vx * dx + vy * dy + vz * dz
+    if vr >= 0.0:
+        return 0.0 * vr
+    r2 = dx * dx + dy * dy + dz * dz
+    mu = h * vr / (r2 + 0.01 * h * h)
+    return (-alpha * c_mean * mu + beta * mu * mu) / rho_mean
+
+
+def inv3_or_identity(A, det_min, out):
+    """out = A^-1 when |det A| > det_min, else the identity.
+
+    The kernel-gradient correction matrix is singular for particles whose neighbours lie
+    in a plane or on a line (struts one particle thick); there the correction is switched
+    off rather than amplifying round-off. Returns 1.0 if inverted, 0.0 if not.
+    """
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    if abs(det) <= det_min:
+        for a in range(3):
+            for b in range(3):
+                out[a, b] = 1.0 if a == b else 0.0
+        return 0.0
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * inv
+    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * inv
+    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * inv
+    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * inv
+    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * inv
+    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * inv
+    return 1.0
+
+
+def sym_eig3(A, Q):
+    """Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations.
+
+    On return A is diagonal (the eigenvalues) and Q holds the eigenvectors as columns, so
+    that A_in = Q diag(A_out) Q^T. Converges quadratically; 8 sweeps reach round-off.
+    """
+    for a in range(3):
+        for b in range(3):
+            Q[a, b] = 1.0 if a == b else 0.0
+    for sweep in range(8):
+        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+        diag = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+        if off <= 1e-30 * diag or off == 0.0:
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):
+                    akp = A[k, p]
+                    akq = A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(3):
+                    apk = A[p, k]
+                    aqk = A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+                for k in range(3):
+                    qkp = Q[k, p]
+                    qkq = Q[k, q]
+                    Q[k, p] = c * qkp - s * qkq
+                    Q[k, q] = s * qkp + c * qkq
+
+
+def artificial_stress_tensor(sig, rho, eps, out, Q):
+    """Gray, Monaghan & Swift (2001) artificial stress R [stress / density^2].
+
+    In the principal frame of sigma: R'_aa = -eps sigma'_aa / rho^2 where sigma'_aa > 0
+    (tension), 0 otherwise; R = Q R' Q^T. It enters the momentum equation as
+    sum_j m_j f_ij^n (R_i + R_j) . grad W, f_ij = W(r_ij)/W(dp), and damps the tensile
+    instability. ``sig`` is overwritten (it becomes diagonal).
+    """
+    sym_eig3(sig, Q)
+    r2 = 1.0 / (rho * rho)
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = 0.0 * r2
+    for k in range(3):
+        lam = sig[k, k]
+        if lam > 0.0:
+            rk = -eps * lam * r2
+            for a in range(3):
+                for b in range(3):
+                    out[a, b] += rk * Q[a, k] * Q[b, k]

@@ -1,0 +1,84 @@
+"""Numerical settings of the SPH solver: every stabilisation parameter explicit, with its
+default and the reason for it."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from bonesph.errors import InputError
+
+__all__ = ["SolverSettings"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SolverSettings:
+    """Discretisation and stabilisation of the SPH solid solver.
+
+    Attributes:
+        kernel: 'cubic' (M4 B-spline, default) or 'wendland_c2'.
+        h_factor: smoothing length h = h_factor x particle spacing (support 2h). 1.2
+            reaches the second lattice shell, enough for struts a few particles thick.
+        kernel_correction: Randles-Libersky / Bonet-Lok gradient correction. Makes the
+            gradient of linear fields exact wherever the neighbourhood is not degenerate
+            (free surfaces included); switched off automatically per particle where the
+            correction matrix is singular (|det| <= correction_det_min).
+        correction_det_min: the singularity threshold of the correction matrix (which
+            is the identity in a full neighbourhood).
+        av_alpha: Monaghan viscosity, linear term. 1.0 damps the high-frequency
+            particle noise that an explicit, undamped solid otherwise keeps ringing with;
+            it acts only between approaching particles, and its dissipation is booked in
+            the energy balance. Use 0 for wave-propagation checks.
+        av_beta: Monaghan viscosity, quadratic term (shocks only); 0 for quasi-static.
+        artificial_stress_eps: Gray-Monaghan-Swift epsilon (0.3 in their paper); 0 turns
+            it off. Counters the tensile instability in stretched regions.
+        artificial_stress_n: the exponent n of f_ij = (W(r)/W(dp))^n (GMS: 4).
+        xsph_eps: XSPH velocity smoothing of the position update (Monaghan 1989); 0 =
+            off (default: it alters the kinematics of a solid).
+        cfl: time step dt = cfl h / (c + |v|max) (Courant number), 0.3 by default.
+        mass_scaling: density multiplier for the inertia (quasi-static runs; forces of a
+            quasi-static run do not depend on it while kinetic energy stays small). It
+            lengthens the stable step by sqrt(mass_scaling).
+        damping_per_s: mass-proportional velocity damping c [1/s] (a = ... - c v), for
+            dynamic relaxation to a quasi-static state; 0 = off. Its dissipation is
+            booked in the energy balance.
+        dtype: 'float64' (CPU default) or 'float32' (state arrays).
+    """
+
+    kernel: str = "cubic"
+    h_factor: float = 1.2
+    kernel_correction: bool = False
+    correction_det_min: float = 1e-3
+    av_alpha: float = 1.0
+    av_beta: float = 0.0
+    artificial_stress_eps: float = 0.3
+    artificial_stress_n: float = 4.0
+    xsph_eps: float = 0.0
+    cfl: float = 0.3
+    mass_scaling: float = 1.0
+    damping_per_s: float = 0.0
+    dtype: str = "float64"
+
+    def __post_init__(self) -> None:
+        if self.kernel not in ("cubic", "wendland_c2"):
+            raise InputError(f"kernel {self.kernel!r} is unknown", "choose 'cubic' or 'wendland_c2'")
+        checks = [
+            ("h_factor", 0.8 <= self.h_factor <= 3.0, "a value in [0.8, 3] (1.2 is usual)"),
+            ("correction_det_min", self.correction_det_min >= 0, "a value >= 0"),
+            ("av_alpha", self.av_alpha >= 0, "a value >= 0"),
+            ("av_beta", self.av_beta >= 0, "a value >= 0"),
+            ("artificial_stress_eps", self.artificial_stress_eps >= 0, "a value >= 0 (0.3 in GMS 2001)"),
+            ("artificial_stress_n", self.artificial_stress_n > 0, "a value > 0 (4 in GMS 2001)"),
+            ("xsph_eps", 0 <= self.xsph_eps <= 1, "a value in [0, 1]"),
+            ("cfl", 0 < self.cfl <= 1, "a Courant number in (0, 1]"),
+            ("mass_scaling", self.mass_scaling >= 1, "a factor >= 1"),
+            ("damping_per_s", self.damping_per_s >= 0, "a value >= 0"),
+        ]
+        for name, ok, fix in checks:
+            if not ok:
+                raise InputError(f"solver setting {name} = {getattr(self, name)!r} is out of range", f"give {fix}")
+        if self.dtype not in ("float64", "float32"):
+            raise InputError(f"dtype {self.dtype!r} is unknown", "choose 'float64' or 'float32'")
+
+    def as_dict(self) -> dict:
+        """Plain dictionary (for provenance and case files)."""
+        return asdict(self)

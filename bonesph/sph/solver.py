@@ -1,0 +1,256 @@
+"""Explicit updated-Lagrangian SPH for solids: one leapfrog step, the stable time step,
+the checks that stop a bad run, and the energy ledger.
+
+Step n -> n+1 (state holds x^n, v^(n-1/2), sigma^n, rho^n, a^n):
+
+1. kick:    v^(n+1/2) = v^(n-1/2) + dt a^n; fixed particles v = 0, prescribed v = v_p
+2. drift:   x^(n+1) = x^n + dt (v^(n+1/2) [+ XSPH]); indenter moves by dt v_ind
+3. neighbours of x^(n+1) (cell list), kernel values and gradients once per pair
+4. L^(n+1/2) = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij; D = sym L, W = skew L
+5. rho^(n+1) = rho^n exp(-tr D dt) (continuity)
+6. sigma^(n+1): each material's stress update (hypoelastic, Jaumann rate)
+7. a^(n+1): stress divergence + viscosity + artificial stress + contact + damping
+
+Energy: every force's work is booked with the same half-step velocities that move the
+particles, so external work = kinetic + internal + dissipated + stabilisation to the
+time-discretisation error (checked by the verification suite).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bonesph.sph.model import ENERGY_TERMS, Model, State
+
+__all__ = ["SolverError", "initial_state", "stable_time_step", "step", "energy_balance", "run_steps"]
+
+
+class SolverError(RuntimeError):
+    """The run cannot go on: NaN, escaping particles, an unstable time step."""
+
+
+def initial_state(model: Model) -> State:
+    """Rest state: x = x0, v = 0, rho = rho0, sigma = 0, with accelerations computed."""
+    dt_type = np.float64 if model.settings.dtype == "float64" else np.float32
+    n = model.n
+    st = State(x=model.x0.astype(dt_type).copy(), v=np.zeros((n, 3), dt_type), rho=model.rho0.astype(dt_type).copy(),
+               sig=np.zeros((n, 3, 3), dt_type), mat=np.zeros((n, model.n_state), dt_type),
+               acc=np.zeros((n, 3), dt_type), f_contact=np.zeros((n, 3)))
+    _Work(model).forces(st, _neighbours(model, st))
+    return st
+
+
+def stable_time_step(model: Model, state: State) -> float:
+    """dt = cfl h / (c_max + |v|_max), also below the contact spring's limit [s].
+
+    The penalty spring k on the lightest particle m has period 2 pi sqrt(m/k); the
+    step is kept below 0.3 sqrt(m/k) (a tenth of a period at cfl = 0.3).
+    """
+    s = model.settings
+    vmax = float(np.sqrt((state.v.astype(np.float64) ** 2).sum(axis=1).max())) if model.n else 0.0
+    dt = s.cfl * model.h / (float(model.c_sound.max()) + vmax)
+    k = model.loading.contact_stiffness_n_per_mm
+    if model.loading.indenter is not None and k > 0:
+        dt = min(dt, s.cfl * math.sqrt(float(model.mass.min()) / k))
+    return dt
+
+
+def step(model: Model, state: State, dt: float | None = None) -> State:
+    """Advance ``state`` by one step (in place) and return it.
+
+    Args:
+        model: the frozen model.
+        state: advanced in place.
+        dt: the step [s]; None = the stable step. A step above the stable limit stops.
+
+    Raises:
+        SolverError: unstable step, NaN, particles leaving the domain.
+    """
+    dt_stable = stable_time_step(model, state)
+    if dt is None:
+        dt = dt_stable
+    elif dt > dt_stable * (1 + 1e-9):
+        raise SolverError(f"time step {dt:.3e} s is above the stable limit {dt_stable:.3e} s "
+                          "(CFL on the wave speed and the contact spring); lower it or leave it automatic")
+    w = _Work(model)
+    w.kick_drift(state, dt)
+    nl = _neighbours(model, state)
+    w.update_stress(state, nl, dt)
+    w.forces(state, nl)
+    state.t += dt
+    state.step += 1
+    state.dt = dt
+    return state
+
+
+def run_steps(model: Model, state: State, n_steps: int, *, check_every: int = 50, callback=None) -> State:
+    """Advance n_steps stable steps, checking for NaN and escape every ``check_every``."""
+    for k in range(n_steps):
+        step(model, state)
+        if (k + 1) % check_every == 0 or k == n_steps - 1:
+            check_state(model, state)
+        if callback is not None:
+            callback(state)
+    return state
+
+
+def check_state(model: Model, state: State) -> None:
+    """Stop on NaN or on particles outside the domain box.
+
+    Raises:
+        SolverError: naming the first bad particle.
+    """
+    bad = ~np.isfinite(state.x).all(axis=1) | ~np.isfinite(state.v).all(axis=1) \
+        | ~np.isfinite(state.sig.reshape(model.n, 9)).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SolverError(f"NaN in particle {i} at step {state.step} (t = {state.t:.4e} s): "
+                          f"{int(bad.sum())} particles affected; lower the CFL number or check the loading")
+    out = (state.x < model.domain_lo).any(axis=1) | (state.x > model.domain_hi).any(axis=1)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        raise SolverError(f"particle {i} left the domain at step {state.step}: x = {state.x[i].tolist()} mm "
+                          f"(domain {model.domain_lo.tolist()} .. {model.domain_hi.tolist()})")
+
+
+def energy_balance(state: State) -> dict:
+    """The ledger with the balance error.
+
+    error = external_work - (kinetic + internal + viscous + damping + friction
+            + penalty) + artificial_stress_work, with penalty = contact_work
+            reconciliation: the contact work on the particles minus the indenter's work
+            is the energy stored in the penalty springs plus friction.
+
+    Returns:
+        dict of ENERGY_TERMS plus 'penalty_energy', 'balance_error' and
+        'balance_error_rel' (relative to the external work) [mJ].
+    """
+    e = dict(state.energy)
+    penalty = e["external_work"] - e["contact_work"] - e["friction_dissipation"]
+    stored = (e["kinetic"] + e["internal"] + e["viscous_dissipation"] + e["damping_dissipation"]
+              + e["friction_dissipation"] + penalty - e["artificial_stress_work"])
+    err = e["external_work"] - stored
+    e["penalty_energy"] = penalty
+    e["elastic_energy"] = e["internal"] - e["plastic_dissipation"]
+    e["balance_error"] = err
+    ref = max(abs(e["external_work"]), abs(e["kinetic"]) + abs(e["internal"]), 1e-300)
+    e["balance_error_rel"] = err / ref
+    return e
+
+
+def _neighbours(model: Model, state: State):
+    from bonesph.sph.kernels import KERNEL_IDS
+    from bonesph.sph.neighbours import build_neighbours
+
+    return build_neighbours(state.x, model.h, KERNEL_IDS[model.settings.kernel])
+
+
+class _Work:
+    """The pieces of one step (a namespace over the compiled loops)."""
+
+    def __init__(self, model: Model) -> None:
+        from bonesph.sph import _cpu
+
+        self.m = model
+        self.k = _cpu
+
+    def kick_drift(self, st: State, dt: float) -> None:
+        m = self.m
+        v_old = st.v.copy()
+        st.v += dt * st.acc
+        lo = m.loading
+        if lo.fixed.size:
+            st.v[lo.fixed] = 0.0
+        if lo.prescribed.size:
+            # reaction force that holds the prescribed velocity: m (v_p - v_free) / dt
+            v_free = st.v[lo.prescribed].copy()
+            st.v[lo.prescribed] = lo.prescribed_velocity
+            f_r = m.mass[lo.prescribed, None] * (st.v[lo.prescribed] - v_free) / dt
+            vbar = 0.5 * (v_old[lo.prescribed] + st.v[lo.prescribed])
+            st.energy["external_work"] += float(np.sum(f_r * vbar)) * dt
+        vbar = 0.5 * (v_old + st.v)
+        # work of the forces that produced a^n, with the mean velocity at t^n
+        if m.loading.indenter is not None:
+            st.energy["contact_work"] += float(np.sum(st.f_contact * vbar)) * dt
+            v_ind = np.array([0.0, 0.0, lo.indenter_velocity(st.t)])
+            # the indenter's work on the particles: (sum of contact forces) . v_indenter
+            st.energy["external_work"] += float(st.f_contact.sum(axis=0) @ v_ind) * dt
+        if m.settings.damping_per_s > 0:
+            st.energy["damping_dissipation"] += float(m.settings.damping_per_s
+                                                      * np.sum(m.mass[:, None] * v_old * vbar)) * dt
+        st.energy["kinetic"] = 0.5 * float(np.sum(m.mass[:, None] * st.v.astype(np.float64) ** 2))
+        if m.settings.xsph_eps > 0:
+            nl = _neighbours(m, st)
+            dv = np.empty_like(st.v)
+            self.k.xsph_correction(st.v, m.mass, st.rho, nl.start, nl.j, nl.w, m.settings.xsph_eps, dv)
+            st.x += dt * (st.v + dv)
+        else:
+            st.x += dt * st.v
+        if m.loading.indenter is not None:
+            st.indenter_offset_mm += dt * lo.indenter_velocity(st.t + 0.5 * dt)
+
+    def update_stress(self, st: State, nl, dt: float) -> None:
+        m = self.m
+        s = m.settings
+        n = m.n
+        C = np.empty((n, 3, 3), st.x.dtype)
+        if s.kernel_correction:
+            active = np.empty(n, st.x.dtype)
+            self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min, C, active)
+        L = np.empty((n, 3, 3), st.x.dtype)
+        self.k.velocity_gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, C, s.kernel_correction, L)
+        self._C = C
+        D = 0.5 * (L + L.transpose(0, 2, 1))
+        Wsp = 0.5 * (L - L.transpose(0, 2, 1))
+        vol = m.mass / st.rho
+        p0 = float(np.einsum("i,iab,iab->", vol, st.sig, D, dtype=np.float64))
+        st.rho *= np.exp(-np.trace(D, axis1=1, axis2=2) * dt)
+        diss = np.zeros(n, st.x.dtype)
+        for b in m.materials:
+            b.module.update_range(st.sig, D, Wsp, dt, st.mat, b.packed, b.idx, diss)
+        vol = m.mass / st.rho
+        p1 = float(np.einsum("i,iab,iab->", vol, st.sig, D, dtype=np.float64))
+        st.energy["internal"] += 0.5 * (p0 + p1) * dt
+        st.energy["plastic_dissipation"] += float(np.sum(vol * diss, dtype=np.float64))
+
+    def forces(self, st: State, nl) -> None:
+        m = self.m
+        s = m.settings
+        n = m.n
+        C = getattr(self, "_C", None)
+        if C is None:
+            C = np.empty((n, 3, 3), st.x.dtype)
+            if s.kernel_correction:
+                active = np.empty(n, st.x.dtype)
+                self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min, C,
+                                           active)
+        R = np.zeros((n, 3, 3), st.x.dtype)
+        if s.artificial_stress_eps > 0:
+            self.k.artificial_stress(st.sig, st.rho, s.artificial_stress_eps, R)
+        pav = np.empty(n, st.x.dtype)
+        pas = np.empty(n, st.x.dtype)
+        c = m.c_sound.astype(st.x.dtype)
+        self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
+                      s.kernel_correction, s.av_alpha, s.av_beta,
+                      s.artificial_stress_n if s.artificial_stress_eps > 0 else 0.0, m.w_dp, st.acc, pav, pas)
+        dt = st.dt if st.dt > 0 else 0.0
+        st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt
+        st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
+        lo = m.loading
+        if lo.indenter is not None:
+            from bonesph.sph.contact import contact_forces
+
+            v_ind = np.array([0.0, 0.0, lo.indenter_velocity(st.t + dt)])
+            res = contact_forces(st.x, st.v, lo.indenter, st.indenter_offset_mm, v_ind,
+                                 contact_radius_mm=lo.contact_radius_mm,
+                                 stiffness_n_per_mm=lo.contact_stiffness_n_per_mm,
+                                 friction_coefficient=lo.friction_coefficient)
+            st.f_contact = res.forces
+            st.indenter_force_n = res.axial_force_n
+            st.n_contact = res.n_contact
+            st.energy["friction_dissipation"] += res.friction_dissipation * dt
+            st.acc += (res.forces / m.mass[:, None]).astype(st.acc.dtype)
+        if s.damping_per_s > 0:
+            st.acc -= s.damping_per_s * st.v
