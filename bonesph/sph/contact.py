@@ -1,0 +1,366 @@
+"""Penalty contact with regularised Coulomb friction between a rigid indenter and particles.
+
+Law, for particle i at x_i with velocity v_i, the indenter (SDF ``phi``, outward normal
+``n``) moving with velocity v_ind:
+
+- gap ``g_i = phi(x_i) - r_c``, with ``r_c`` the contact thickness (the particle's
+  contact radius, by default half the particle spacing: particles touch the indenter
+  when their lattice cell does). Only particles with ``g_i < 0`` interact.
+- normal force on the particle ``f_n = k_n (-g_i) n_i`` [N]: a linear spring of
+  stiffness ``k_n`` [N/mm] pushing the particle out along the indenter's normal.
+- friction, relative velocity ``v_rel = v_i - v_ind``, tangential part
+  ``v_t = v_rel - (v_rel . n) n``; ``f_t = -mu |f_n| v_t / max(|v_t|, v_reg)``: Coulomb
+  friction ``|f_t| = mu |f_n|`` opposing sliding faster than ``v_reg``, and a viscous
+  ramp (``|f_t|`` proportional to ``|v_t|``) below it, so that the force is continuous
+  at rest and never exceeds the Coulomb limit. ``v_reg`` defaults to
+  ``DEFAULT_V_REG_FRACTION`` = 1e-3 of the indenter's speed: slip slower than a
+  thousandth of the loading rate counts as sticking.
+- the indenter receives the reaction, minus the sum of the particle forces.
+
+Power bookkeeping (N mm/s = mJ/s): friction dissipation ``sum(-f_t . v_t) >= 0``; normal
+power ``sum(f_n . v_rel) = sum(k_n (-g) dg/dt)``, minus the rate of change of the
+penalty energy ``1/2 k_n g^2`` (for a face that does not rotate under the particle):
+negative while the indenter presses in, positive while the bone springs back.
+
+Stiffness: :func:`penalty_stiffness` = ``factor * E * spacing``. A particle stands for a
+cube of side h; a column of that material of cross-section h^2 and length h has axial
+stiffness ``E h^2 / h = E h``. With factor ~1 the contact spring is as stiff as one
+particle spacing of bone: penetration stays a fraction (strain / factor) of a spacing,
+and the contact oscillator's frequency ``sqrt(k / m) = sqrt(factor) c / h`` (m = rho h^3,
+c = sqrt(E / rho)) is that of the material itself, so the contact does not shorten the
+explicit time step below the CFL limit unless factor is made large.
+
+:func:`contact_forces` is the vectorised NumPy version for any indenter;
+:func:`contact_force_point` the compiled, allocation-free per-particle version for
+revolved indenters (packed parameters, :meth:`RevolvedIndenter.pack`), compiled from one
+source by ``numba.njit`` and by ``numba.cuda.jit(device=True)``
+(:func:`cuda_device_functions`).
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numba as nb
+import numpy as np
+
+from bonesph.errors import InputError
+from bonesph.sph import indenters as _ind
+from bonesph.sph.indenters import Indenter, rebind, revolved_sdf_point
+
+__all__ = [
+    "ContactResult",
+    "contact_forces",
+    "contact_force_point",
+    "penalty_stiffness",
+    "default_contact_radius",
+    "regularisation_velocity",
+    "cuda_device_functions",
+    "DEFAULT_FRICTION_COEFFICIENT",
+    "DEFAULT_STIFFNESS_FACTOR",
+    "DEFAULT_V_REG_FRACTION",
+    "CONTACT_OUT_SIZE",
+]
+
+DEFAULT_FRICTION_COEFFICIENT = 0.3
+"""Coulomb coefficient used when none is given: a middle value for metal on bone; set
+your own from measurements."""
+DEFAULT_STIFFNESS_FACTOR = 1.0
+"""Factor of :func:`penalty_stiffness` (k_n = factor E h)."""
+DEFAULT_V_REG_FRACTION = 1e-3
+"""Default friction regularisation velocity as a fraction of the indenter's speed."""
+CONTACT_OUT_SIZE = 9
+"""Length of the ``out`` array of :func:`contact_force_point`."""
+
+
+def penalty_stiffness(
+    youngs_modulus_mpa: float, spacing_mm: float, factor: float = DEFAULT_STIFFNESS_FACTOR
+) -> float:
+    """Penalty stiffness ``k_n = factor * E * spacing`` [N/mm].
+
+    A particle's face (spacing^2) backed by a column of its material one spacing long
+    is a spring of stiffness E h^2 / h = E h; see the module docstring for why factor ~1
+    keeps penetration small without shortening the time step.
+
+    Args:
+        youngs_modulus_mpa: Young's modulus of the contacted material [MPa].
+        spacing_mm: particle spacing h [mm].
+        factor: dimensionless multiplier (> 0), default 1.
+    """
+    for v, what, fix in (
+        (youngs_modulus_mpa, "youngs_modulus_mpa", "give the bone's Young's modulus in MPa"),
+        (spacing_mm, "spacing_mm", "give the particle spacing in mm"),
+        (factor, "factor", "give a positive stiffness factor, e.g. 1.0"),
+    ):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
+            raise InputError(f"{what} = {v!r} is not a positive number", fix)
+    return float(factor) * float(youngs_modulus_mpa) * float(spacing_mm)
+
+
+def default_contact_radius(spacing_mm: float) -> float:
+    """Contact thickness r_c = half the particle spacing [mm]."""
+    if not (np.isfinite(spacing_mm) and spacing_mm > 0):
+        raise InputError(f"spacing_mm = {spacing_mm!r} is not positive",
+                         "give the particle spacing in mm")
+    return 0.5 * float(spacing_mm)
+
+
+def regularisation_velocity(
+    indenter_velocity: np.ndarray | float, fraction: float = DEFAULT_V_REG_FRACTION
+) -> float:
+    """Default v_reg = fraction * |indenter velocity| [mm/s] (0 for a resting indenter)."""
+    v = np.asarray(indenter_velocity, dtype=np.float64)
+    return float(fraction) * float(np.sqrt(np.sum(v * v)))
+
+
+@dataclass(frozen=True)
+class ContactResult:
+    """Output of :func:`contact_forces`.
+
+    Attributes:
+        forces: (n, 3) float64 force on each particle [N]; zero where not in contact.
+        indenter_force: (3,) float64 force on the indenter [N] = -sum(forces).
+        n_contact: number of particles in contact (g < 0).
+        indices: (n_contact,) indices of those particles.
+        gaps: (n_contact,) their gaps g = phi - r_c [mm] (negative).
+        friction_dissipation: sum(-f_t . v_t) [N mm/s = mJ/s], >= 0.
+        normal_power: sum(f_n . (v_i - v_ind)) [N mm/s], minus the rate of change of
+            the stored penalty energy.
+        axis: the indenter's axis, for :attr:`axial_force_n`.
+    """
+
+    forces: np.ndarray
+    indenter_force: np.ndarray
+    n_contact: int
+    indices: np.ndarray
+    gaps: np.ndarray
+    friction_dissipation: float
+    normal_power: float
+    axis: np.ndarray
+
+    @property
+    def axial_force_n(self) -> float:
+        """Indentation force [N]: the bone's push back on the indenter along -axis
+        (positive while pushing in, docs/conventions.md)."""
+        return float(-(self.indenter_force @ self.axis))
+
+
+def _check_params(contact_radius_mm, stiffness_n_per_mm, friction_coefficient, v_reg):
+    if not (np.isfinite(contact_radius_mm) and contact_radius_mm >= 0):
+        raise InputError(f"contact_radius_mm = {contact_radius_mm!r} is negative or not finite",
+                         "give the contact thickness in mm, e.g. half the particle spacing")
+    if not (np.isfinite(stiffness_n_per_mm) and stiffness_n_per_mm > 0):
+        raise InputError(f"stiffness_n_per_mm = {stiffness_n_per_mm!r} is not positive",
+                         "give k_n in N/mm, e.g. penalty_stiffness(E, spacing)")
+    if not (np.isfinite(friction_coefficient) and friction_coefficient >= 0):
+        raise InputError(f"friction_coefficient = {friction_coefficient!r} is negative",
+                         "give mu >= 0 (0 for frictionless contact)")
+    if not (np.isfinite(v_reg) and v_reg >= 0):
+        raise InputError(f"v_reg = {v_reg!r} is negative or not finite",
+                         "give the friction regularisation velocity in mm/s (>= 0)")
+
+
+def contact_forces(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    indenter: Indenter,
+    offset_mm: float,
+    indenter_velocity: np.ndarray,
+    *,
+    contact_radius_mm: float,
+    stiffness_n_per_mm: float,
+    friction_coefficient: float = DEFAULT_FRICTION_COEFFICIENT,
+    v_reg: float | None = None,
+) -> ContactResult:
+    """Penalty normal force and regularised Coulomb friction on every particle.
+
+    Candidates are first picked with the indenter's bounding box grown by the contact
+    radius; only they go through the SDF.
+
+    Args:
+        positions: (n, 3) particle positions [mm].
+        velocities: (n, 3) particle velocities [mm/s].
+        indenter: the rigid body.
+        offset_mm: its displacement along its axis [mm].
+        indenter_velocity: (3,) its velocity [mm/s].
+        contact_radius_mm: contact thickness r_c [mm] (see :func:`default_contact_radius`).
+        stiffness_n_per_mm: k_n [N/mm] (see :func:`penalty_stiffness`).
+        friction_coefficient: Coulomb mu (>= 0), default 0.3.
+        v_reg: regularisation velocity [mm/s]; None: 1e-3 of the indenter's speed.
+
+    Returns:
+        :class:`ContactResult`.
+    """
+    pos = np.asarray(positions)
+    vel = np.asarray(velocities)
+    if pos.ndim != 2 or pos.shape[1] != 3 or vel.shape != pos.shape:
+        raise InputError(
+            f"positions {pos.shape} and velocities {vel.shape} are not both (n, 3)",
+            "pass particle positions and velocities as (n, 3) arrays",
+        )
+    v_ind = np.asarray(indenter_velocity, dtype=np.float64).reshape(-1)
+    if v_ind.shape != (3,):
+        raise InputError(f"indenter_velocity has shape {v_ind.shape}, not (3,)",
+                         "pass the indenter velocity as three numbers [mm/s]")
+    if v_reg is None:
+        v_reg = regularisation_velocity(v_ind)
+    rc = float(contact_radius_mm)
+    k = float(stiffness_n_per_mm)
+    mu = float(friction_coefficient)
+    v_reg = float(v_reg)
+    _check_params(rc, k, mu, v_reg)
+
+    n = pos.shape[0]
+    lo, hi = indenter.bounding_box(offset_mm)
+    box = np.all((pos >= lo - rc) & (pos <= hi + rc), axis=1)
+    cand = np.flatnonzero(box)
+    forces = np.zeros((n, 3), dtype=np.float64)
+    axis = np.asarray(indenter.axis, dtype=np.float64)
+    empty = ContactResult(forces, np.zeros(3), 0, np.zeros(0, dtype=np.int64), np.zeros(0),
+                          0.0, 0.0, axis)
+    if cand.size == 0:
+        return empty
+    phi, nrm = indenter.sdf(pos[cand].astype(np.float64, copy=False), offset_mm)
+    gap = phi - rc
+    touch = gap < 0.0
+    if not np.any(touch):
+        return empty
+    idx = cand[touch]
+    g = gap[touch]
+    nv = nrm[touch]
+    fn_mag = k * (-g)
+    f_n = fn_mag[:, None] * nv
+    v_rel = vel[idx].astype(np.float64) - v_ind[None, :]
+    v_n = np.einsum("ij,ij->i", v_rel, nv)
+    v_t = v_rel - v_n[:, None] * nv
+    vt_mag = np.sqrt(np.einsum("ij,ij->i", v_t, v_t))
+    denom = np.maximum(vt_mag, v_reg)
+    coef = np.where(denom > 0.0, -mu * fn_mag / np.where(denom > 0.0, denom, 1.0), 0.0)
+    f_t = coef[:, None] * v_t
+    f = f_n + f_t
+    forces[idx] = f
+    return ContactResult(
+        forces=forces,
+        indenter_force=-np.sum(f, axis=0, dtype=np.float64),
+        n_contact=int(idx.size),
+        indices=idx,
+        gaps=g,
+        friction_dissipation=float(np.sum(-np.einsum("ij,ij->i", f_t, v_t))),
+        normal_power=float(np.sum(fn_mag * v_n)),
+        axis=axis,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Compiled per-particle law (one source: numba.njit and numba.cuda.jit(device=True))
+# ----------------------------------------------------------------------------------------
+def _contact_force_point_src(
+    x, y, z, vx, vy, vz, ivx, ivy, ivz, offset, params,
+    contact_radius, stiffness, mu, v_reg, out,
+):
+    """Contact force on one particle from a packed revolved indenter; returns 1 in contact.
+
+    Args: particle position (x, y, z) [mm] and velocity (vx, vy, vz) [mm/s]; indenter
+    velocity (ivx, ivy, ivz) [mm/s] and displacement ``offset`` along its axis [mm];
+    ``params`` from :meth:`RevolvedIndenter.pack`; r_c [mm], k_n [N/mm], mu, v_reg
+    [mm/s]; ``out`` a float64 array of ``CONTACT_OUT_SIZE`` (9) entries receiving:
+
+    - out[0:3] force on the particle [N] (zero when not in contact)
+    - out[3:6] the indenter's outward normal at the particle (when in contact; zero
+      when the particle is rejected by the bounding cylinder)
+    - out[6]   gap phi - r_c [mm] (exact when in contact; when rejected by the
+      bounding cylinder, a positive lower bound)
+    - out[7]   friction dissipation rate -f_t . v_t [N mm/s]
+    - out[8]   normal power f_n . (v - v_ind) [N mm/s]
+
+    Allocation-free; the particle's force on the indenter is minus out[0:3].
+    """
+    ax = params[4]
+    ay = params[5]
+    az = params[6]
+    px = x - offset * ax
+    py = y - offset * ay
+    pz = z - offset * az
+    for k in range(9):
+        out[k] = 0.0
+    # quick rejection: distance to the bounding cylinder (r <= r_max, h_min <= h <= h_max)
+    qx = px - params[1]
+    qy = py - params[2]
+    qz = pz - params[3]
+    h = qx * ax + qy * ay + qz * az
+    wx = qx - h * ax
+    wy = qy - h * ay
+    wz = qz - h * az
+    rho = math.sqrt(wx * wx + wy * wy + wz * wz)
+    lower = rho - params[7]
+    if params[8] - h > lower:
+        lower = params[8] - h
+    if h - params[9] > lower:
+        lower = h - params[9]
+    if lower >= contact_radius:
+        out[6] = lower - contact_radius
+        return 0
+    phi = revolved_sdf_point(px, py, pz, params, out)
+    nx = out[0]
+    ny = out[1]
+    nz = out[2]
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = 0.0
+    out[3] = nx
+    out[4] = ny
+    out[5] = nz
+    gap = phi - contact_radius
+    out[6] = gap
+    if not gap < 0.0:
+        return 0
+    fn = stiffness * (-gap)
+    rvx = vx - ivx
+    rvy = vy - ivy
+    rvz = vz - ivz
+    vn = rvx * nx + rvy * ny + rvz * nz
+    tx = rvx - vn * nx
+    ty = rvy - vn * ny
+    tz = rvz - vn * nz
+    vt = math.sqrt(tx * tx + ty * ty + tz * tz)
+    denom = vt
+    if v_reg > denom:
+        denom = v_reg
+    coef = 0.0
+    if denom > 0.0:
+        coef = -mu * fn / denom
+    ftx = coef * tx
+    fty = coef * ty
+    ftz = coef * tz
+    out[0] = fn * nx + ftx
+    out[1] = fn * ny + fty
+    out[2] = fn * nz + ftz
+    out[7] = -(ftx * tx + fty * ty + ftz * tz)
+    out[8] = fn * vn
+    return 1
+
+
+contact_force_point = nb.njit(cache=True)(_contact_force_point_src)
+contact_force_point.__doc__ = _contact_force_point_src.__doc__
+
+
+@lru_cache(maxsize=1)
+def cuda_device_functions() -> types.SimpleNamespace:
+    """CUDA device versions (``numba.cuda.jit(device=True)``) of the compiled kernels.
+
+    Returns a namespace with ``contact_force_point`` and ``revolved_sdf_point``: the same
+    sources and signatures as the njit versions (pass a
+    ``cuda.local.array(CONTACT_OUT_SIZE, float64)`` as ``out``). Built on first call;
+    compiled to PTX at the first kernel launch (needs the CUDA toolkit's NVVM).
+    """
+    from numba import cuda
+
+    sdf_dev = _ind.cuda_device_functions().revolved_sdf_point
+    src = rebind(_contact_force_point_src, revolved_sdf_point=sdf_dev)
+    return types.SimpleNamespace(
+        contact_force_point=cuda.jit(device=True)(src),
+        revolved_sdf_point=sdf_dev,
+    )
