@@ -69,12 +69,12 @@ def count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
                 y = cy + dy
                 if y < 0 or y >= ncell[1]:
                     continue
-                for dx in range(-1, 2):
-                    xx = cx + dx
-                    if xx < 0 or xx >= ncell[0]:
-                        continue
-                    cell = (z * ncell[1] + y) * ncell[0] + xx
-                    for p in range(cell_start[cell], cell_start[cell + 1]):
+                # cells x-1 .. x+1 of this row are contiguous in the sorted order
+                row = (z * ncell[1] + y) * ncell[0]
+                xa = max(cx - 1, 0)
+                xb = min(cx + 1, ncell[0] - 1)
+                if True:
+                    for p in range(cell_start[row + xa], cell_start[row + xb + 1]):
                         j = order[p]
                         if j == i:
                             continue
@@ -102,12 +102,12 @@ def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kerne
                 y = cy + dy
                 if y < 0 or y >= ncell[1]:
                     continue
-                for dx in range(-1, 2):
-                    xx = cx + dx
-                    if xx < 0 or xx >= ncell[0]:
-                        continue
-                    cell = (z * ncell[1] + y) * ncell[0] + xx
-                    for p in range(cell_start[cell], cell_start[cell + 1]):
+                # cells x-1 .. x+1 of this row are contiguous in the sorted order
+                row = (z * ncell[1] + y) * ncell[0]
+                xa = max(cx - 1, 0)
+                xb = min(cx + 1, ncell[0] - 1)
+                if True:
+                    for p in range(cell_start[row + xa], cell_start[row + xb + 1]):
                         j = order[p]
                         if j == i:
                             continue
@@ -163,7 +163,10 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
     """
     n = x.shape[0]
     for i in nb.prange(n):
-        acc = np.zeros((3, 3))
+        l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
         for p in range(start[i], start[i + 1]):
             j = jlist[p]
             f = m[j] / rho[i]
@@ -175,19 +178,33 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
                 c1 = C[i, 1, 0] * g0 + C[i, 1, 1] * g1 + C[i, 1, 2] * g2
                 c2 = C[i, 2, 0] * g0 + C[i, 2, 1] * g1 + C[i, 2, 2] * g2
                 g0, g1, g2 = c0, c1, c2
-            for a in range(3):
-                dv = f * (v[j, a] - v[i, a])
-                acc[a, 0] += dv * g0
-                acc[a, 1] += dv * g1
-                acc[a, 2] += dv * g2
-        for a in range(3):
-            for b in range(3):
-                L[i, a, b] = acc[a, b]
+            d0 = f * (v[j, 0] - vi0)
+            d1 = f * (v[j, 1] - vi1)
+            d2 = f * (v[j, 2] - vi2)
+            l00 += d0 * g0
+            l01 += d0 * g1
+            l02 += d0 * g2
+            l10 += d1 * g0
+            l11 += d1 * g1
+            l12 += d1 * g2
+            l20 += d2 * g0
+            l21 += d2 * g1
+            l22 += d2 * g2
+        L[i, 0, 0] = l00
+        L[i, 0, 1] = l01
+        L[i, 0, 2] = l02
+        L[i, 1, 0] = l10
+        L[i, 1, 1] = l11
+        L[i, 1, 2] = l12
+        L[i, 2, 0] = l20
+        L[i, 2, 1] = l21
+        L[i, 2, 2] = l22
 
 
 @nb.njit(parallel=True, cache=True)
 def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
            av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as):
+    # as_n: integer exponent n of f_ij = (W/W(dp))^n; 0 switches the artificial stress off
     """Acceleration of every particle [mm/s^2] from stress, viscosity and artificial stress.
 
     a_i = sum_j m_j [ sig_i C_i / rho_i^2 + sig_j C_j / rho_j^2
@@ -207,17 +224,27 @@ def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correct
         pav = 0.0
         pas = 0.0
         ri2 = 1.0 / (rho[i] * rho[i])
-        # sig_i C_i / rho_i^2 (the "own" tensor), reused for every neighbour
-        Ai = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                if use_correction:
-                    s = 0.0
-                    for k in range(3):
-                        s += sig[i, a, k] * C[i, k, b]
-                    Ai[a, b] = s * ri2
-                else:
-                    Ai[a, b] = sig[i, a, b] * ri2
+        # A_i = sig_i C_i / rho_i^2 (the "own" tensor), reused for every neighbour
+        if use_correction:
+            A00 = (sig[i, 0, 0] * C[i, 0, 0] + sig[i, 0, 1] * C[i, 1, 0] + sig[i, 0, 2] * C[i, 2, 0]) * ri2
+            A01 = (sig[i, 0, 0] * C[i, 0, 1] + sig[i, 0, 1] * C[i, 1, 1] + sig[i, 0, 2] * C[i, 2, 1]) * ri2
+            A02 = (sig[i, 0, 0] * C[i, 0, 2] + sig[i, 0, 1] * C[i, 1, 2] + sig[i, 0, 2] * C[i, 2, 2]) * ri2
+            A10 = (sig[i, 1, 0] * C[i, 0, 0] + sig[i, 1, 1] * C[i, 1, 0] + sig[i, 1, 2] * C[i, 2, 0]) * ri2
+            A11 = (sig[i, 1, 0] * C[i, 0, 1] + sig[i, 1, 1] * C[i, 1, 1] + sig[i, 1, 2] * C[i, 2, 1]) * ri2
+            A12 = (sig[i, 1, 0] * C[i, 0, 2] + sig[i, 1, 1] * C[i, 1, 2] + sig[i, 1, 2] * C[i, 2, 2]) * ri2
+            A20 = (sig[i, 2, 0] * C[i, 0, 0] + sig[i, 2, 1] * C[i, 1, 0] + sig[i, 2, 2] * C[i, 2, 0]) * ri2
+            A21 = (sig[i, 2, 0] * C[i, 0, 1] + sig[i, 2, 1] * C[i, 1, 1] + sig[i, 2, 2] * C[i, 2, 1]) * ri2
+            A22 = (sig[i, 2, 0] * C[i, 0, 2] + sig[i, 2, 1] * C[i, 1, 2] + sig[i, 2, 2] * C[i, 2, 2]) * ri2
+        else:
+            A00 = sig[i, 0, 0] * ri2
+            A01 = sig[i, 0, 1] * ri2
+            A02 = sig[i, 0, 2] * ri2
+            A10 = sig[i, 1, 0] * ri2
+            A11 = sig[i, 1, 1] * ri2
+            A12 = sig[i, 1, 2] * ri2
+            A20 = sig[i, 2, 0] * ri2
+            A21 = sig[i, 2, 1] * ri2
+            A22 = sig[i, 2, 2] * ri2
         for p in range(start[i], start[i + 1]):
             j = jlist[p]
             g0 = gw[p, 0]
@@ -225,9 +252,9 @@ def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correct
             g2 = gw[p, 2]
             rj2 = 1.0 / (rho[j] * rho[j])
             # sig_j C_j / rho_j^2 . g  and  sig_i C_i / rho_i^2 . g
-            t0 = Ai[0, 0] * g0 + Ai[0, 1] * g1 + Ai[0, 2] * g2
-            t1 = Ai[1, 0] * g0 + Ai[1, 1] * g1 + Ai[1, 2] * g2
-            t2 = Ai[2, 0] * g0 + Ai[2, 1] * g1 + Ai[2, 2] * g2
+            t0 = A00 * g0 + A01 * g1 + A02 * g2
+            t1 = A10 * g0 + A11 * g1 + A12 * g2
+            t2 = A20 * g0 + A21 * g1 + A22 * g2
             if use_correction:
                 h0 = C[j, 0, 0] * g0 + C[j, 0, 1] * g1 + C[j, 0, 2] * g2
                 h1 = C[j, 1, 0] * g0 + C[j, 1, 1] * g1 + C[j, 1, 2] * g2
@@ -252,8 +279,11 @@ def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correct
                     t2 -= pi_ij * g2
                     # pair power m_i m_j Pi_ij v_ij . grad W, half attributed to i
                     pav += 0.5 * m[i] * m[j] * pi_ij * (vx * g0 + vy * g1 + vz * g2)
-            if as_n > 0.0:
-                fn = (w[p] / w_dp) ** as_n
+            if as_n > 0:
+                fr = w[p] / w_dp
+                fn = fr
+                for _ in range(as_n - 1):
+                    fn *= fr
                 u0 = fn * ((R[i, 0, 0] + R[j, 0, 0]) * g0 + (R[i, 0, 1] + R[j, 0, 1]) * g1
                            + (R[i, 0, 2] + R[j, 0, 2]) * g2)
                 u1 = fn * ((R[i, 1, 0] + R[j, 1, 0]) * g0 + (R[i, 1, 1] + R[j, 1, 1]) * g1
@@ -279,6 +309,21 @@ def artificial_stress(sig, rho, eps, R):
     """Gray-Monaghan-Swift artificial stress of every particle (see pair_physics)."""
     n = sig.shape[0]
     for i in nb.prange(n):
+        # no principal stress > 0 <=> -sigma positive semi-definite (Sylvester, on the
+        # principal minors): R = 0 without an eigen-decomposition
+        s00 = sig[i, 0, 0]
+        s11 = sig[i, 1, 1]
+        s22 = sig[i, 2, 2]
+        m01 = s00 * s11 - sig[i, 0, 1] * sig[i, 0, 1]
+        m02 = s00 * s22 - sig[i, 0, 2] * sig[i, 0, 2]
+        m12 = s11 * s22 - sig[i, 1, 2] * sig[i, 1, 2]
+        det = (s00 * (s11 * s22 - sig[i, 1, 2] * sig[i, 2, 1]) - sig[i, 0, 1] * (sig[i, 1, 0] * s22 - sig[i, 1, 2] * sig[i, 2, 0])
+               + sig[i, 0, 2] * (sig[i, 1, 0] * sig[i, 2, 1] - s11 * sig[i, 2, 0]))
+        if s00 <= 0.0 and s11 <= 0.0 and s22 <= 0.0 and m01 >= 0.0 and m02 >= 0.0 and m12 >= 0.0 and det <= 0.0:
+            for a in range(3):
+                for b in range(3):
+                    R[i, a, b] = 0.0
+            continue
         s = np.empty((3, 3))
         out = np.empty((3, 3))
         work = np.empty((3, 3))

@@ -66,6 +66,9 @@ class Loading:
         fixed: indices of particles held fixed (v = 0), int64.
         prescribed: indices of particles with prescribed velocity, int64.
         prescribed_velocity: their velocity [mm/s], shape (len(prescribed), 3) or (3,).
+        roller: indices of particles with some velocity components held at zero
+            (rollers, symmetry planes, lateral confinement), int64.
+        roller_axes: which components, bool shape (len(roller), 3) or (3,).
     """
 
     indenter: Any = None
@@ -77,6 +80,8 @@ class Loading:
     fixed: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     prescribed: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     prescribed_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    roller: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    roller_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
 
     def indenter_velocity(self, t: float) -> float:
         """Indenter speed at time t [mm/s] (half-sine ramp, then constant)."""
@@ -103,6 +108,7 @@ class Model:
     domain_lo: np.ndarray
     domain_hi: np.ndarray
     w_dp: float
+    original_index: np.ndarray
 
     @property
     def n(self) -> int:
@@ -126,6 +132,8 @@ class State:
         indenter_offset_mm: indenter displacement along +z from its start [mm].
         indenter_force_n: force the bone exerts on the indenter along -z, i.e. the
             indentation force (positive when pushing in) [N].
+        prescribed_force_n: total force the prescribed-velocity particles need to hold
+            their velocity (the reaction of a loading platen) [N], (3,).
         energy: the ledger (ENERGY_TERMS) [mJ].
     """
 
@@ -142,6 +150,7 @@ class State:
     indenter_offset_mm: float = 0.0
     indenter_force_n: float = 0.0
     n_contact: int = 0
+    prescribed_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     energy: dict = field(default_factory=lambda: {k: 0.0 for k in ENERGY_TERMS})
 
     def copy(self) -> "State":
@@ -167,13 +176,27 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
         domain_margin_mm: particles beyond the initial bounding box by more than this
             stop the run (default 20 spacings).
 
+    Particles are stored in the model in cell order (cells of the kernel support, raster
+    z-y-x), so that neighbours sit close in memory; ``original_index[k]`` is the index in
+    ``positions`` of the model's particle k, and all index sets (materials, loading) are
+    renumbered accordingly.
+
     Raises:
         InputError: a particle in no material or in two.
     """
-    from bonesph.sph.kernels import KERNEL_IDS, kernel_reference
+    from bonesph.sph.kernels import kernel_reference
 
-    x0 = np.ascontiguousarray(positions, dtype=np.float64)
-    n = x0.shape[0]
+    x_in = np.asarray(positions, dtype=np.float64)
+    n = x_in.shape[0]
+    h = settings.h_factor * spacing_mm
+    cell = np.floor((x_in - x_in.min(axis=0)) / (2.0 * h)).astype(np.int64)
+    perm = np.lexsort((cell[:, 0], cell[:, 1], cell[:, 2]))  # model k <- input perm[k]
+    rank = np.empty(n, dtype=np.int64)
+    rank[perm] = np.arange(n)
+    x0 = np.ascontiguousarray(x_in[perm])
+    materials = [(name, module, params, np.sort(rank[np.asarray(idx, dtype=np.int64)]))
+                 for name, module, params, idx in materials]
+    loading = _renumber_loading(loading, rank)
     owner = np.full(n, -1)
     blocks = []
     n_state = 1
@@ -187,15 +210,36 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
         n_state = max(n_state, int(module.N_STATE))
     if np.any(owner < 0):
         raise InputError(f"{int((owner < 0).sum())} particles have no material", "assign every particle a material")
-    vol = np.full(n, spacing_mm**3) if volumes is None else np.asarray(volumes, dtype=np.float64)
+    vol = np.full(n, spacing_mm**3) if volumes is None else np.asarray(volumes, dtype=np.float64)[perm]
     rho0 = np.empty(n)
     c = np.empty(n)
     for b in blocks:
         rho0[b.idx] = b.params.density_t_per_mm3 * settings.mass_scaling
         c[b.idx] = b.params.wave_speed / np.sqrt(settings.mass_scaling)
-    h = settings.h_factor * spacing_mm
     w_dp = float(kernel_reference(settings.kernel, np.array([spacing_mm]), h)[0][0])
     margin = 20 * spacing_mm if domain_margin_mm is None else domain_margin_mm
     return Model(x0=x0, volume0=vol, rho0=rho0, mass=rho0 * vol, spacing_mm=float(spacing_mm), h=float(h),
                  materials=tuple(blocks), n_state=n_state, c_sound=c, settings=settings, loading=loading,
-                 domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp)
+                 domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp,
+                 original_index=perm)
+
+
+def _renumber_loading(lo: Loading, rank: np.ndarray) -> Loading:
+    """The loading with its particle index sets mapped to the model's order."""
+    from dataclasses import replace
+
+    def remap(idx, values=None):
+        idx = np.asarray(idx, dtype=np.int64)
+        new = rank[idx]
+        order = np.argsort(new)
+        if values is None:
+            return new[order], None
+        values = np.asarray(values)
+        if values.ndim == 2 and values.shape[0] == idx.size:
+            values = values[order]
+        return new[order], values
+
+    fixed, _ = remap(lo.fixed)
+    pres, pvel = remap(lo.prescribed, lo.prescribed_velocity)
+    rol, raxes = remap(lo.roller, lo.roller_axes)
+    return replace(lo, fixed=fixed, prescribed=pres, prescribed_velocity=pvel, roller=rol, roller_axes=raxes)

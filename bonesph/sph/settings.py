@@ -51,7 +51,7 @@ class SolverSettings:
     av_alpha: float = 1.0
     av_beta: float = 0.0
     artificial_stress_eps: float = 0.3
-    artificial_stress_n: float = 4.0
+    artificial_stress_n: int = 4
     xsph_eps: float = 0.0
     cfl: float = 0.3
     mass_scaling: float = 1.0
@@ -67,7 +67,8 @@ class SolverSettings:
             ("av_alpha", self.av_alpha >= 0, "a value >= 0"),
             ("av_beta", self.av_beta >= 0, "a value >= 0"),
             ("artificial_stress_eps", self.artificial_stress_eps >= 0, "a value >= 0 (0.3 in GMS 2001)"),
-            ("artificial_stress_n", self.artificial_stress_n > 0, "a value > 0 (4 in GMS 2001)"),
+            ("artificial_stress_n", int(self.artificial_stress_n) == self.artificial_stress_n and self.artificial_stress_n > 0,
+             "a positive integer (4 in GMS 2001)"),
             ("xsph_eps", 0 <= self.xsph_eps <= 1, "a value in [0, 1]"),
             ("cfl", 0 < self.cfl <= 1, "a Courant number in (0, 1]"),
             ("mass_scaling", self.mass_scaling >= 1, "a factor >= 1"),

@@ -163,11 +163,16 @@ class _Work:
         lo = m.loading
         if lo.fixed.size:
             st.v[lo.fixed] = 0.0
+        if lo.roller.size:
+            vr = st.v[lo.roller]
+            vr[np.broadcast_to(lo.roller_axes, vr.shape)] = 0.0
+            st.v[lo.roller] = vr
         if lo.prescribed.size:
             # reaction force that holds the prescribed velocity: m (v_p - v_free) / dt
             v_free = st.v[lo.prescribed].copy()
             st.v[lo.prescribed] = lo.prescribed_velocity
             f_r = m.mass[lo.prescribed, None] * (st.v[lo.prescribed] - v_free) / dt
+            st.prescribed_force_n = f_r.sum(axis=0, dtype=np.float64)
             vbar = 0.5 * (v_old[lo.prescribed] + st.v[lo.prescribed])
             st.energy["external_work"] += float(np.sum(f_r * vbar)) * dt
         vbar = 0.5 * (v_old + st.v)
@@ -234,7 +239,7 @@ class _Work:
         c = m.c_sound.astype(st.x.dtype)
         self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
                       s.kernel_correction, s.av_alpha, s.av_beta,
-                      s.artificial_stress_n if s.artificial_stress_eps > 0 else 0.0, m.w_dp, st.acc, pav, pas)
+                      int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0, m.w_dp, st.acc, pav, pas)
         dt = st.dt if st.dt > 0 else 0.0
         st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt
         st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
