@@ -12,7 +12,28 @@ import numpy as np
 
 from bonesph.sph import kernels as _k
 from bonesph.sph import pair_physics as _pp
-from bonesph.sph.backend import compile_family
+from bonesph.sph.backend import SERIAL_BELOW, compile_family
+
+
+
+class _TwoWay:
+    """A loop compiled twice, parallel (prange over cores) and serial; picks by size."""
+
+    def __init__(self, fn):
+        import types as _types
+
+        self.parallel = nb.njit(parallel=True, cache=True)(fn)
+        clone = _types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__,
+                                    fn.__closure__)
+        clone.__qualname__ = fn.__qualname__ + "_serial"
+        self.serial = nb.njit(parallel=False, cache=True)(clone)
+        self.__doc__ = fn.__doc__
+        self.__name__ = fn.__name__
+
+    def __call__(self, first, *args):
+        f = self.serial if first.shape[0] < SERIAL_BELOW else self.parallel
+        return f(first, *args)
+
 
 _K = compile_family([_k.cubic_w, _k.cubic_dwdr, _k.wendland_w, _k.wendland_dwdr, _k.kernel_w, _k.kernel_dwdr])
 kernel_w = _K.kernel_w
@@ -53,7 +74,7 @@ def cell_sort(x, lo, cell_size, ncell):
     return order, cell_start
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts):
     """Number of particles within ``radius`` of each particle (self excluded)."""
     n = x.shape[0]
@@ -86,7 +107,7 @@ def count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
         counts[i] = c
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, start, jlist, w, gw):
     """Neighbour indices, W and grad_i W_ij, in cell order within each particle's row."""
     n = x.shape[0]
@@ -126,7 +147,7 @@ def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kerne
                             p_out += 1
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def correction_matrices(x, m, rho, start, jlist, gw, det_min, C, active):
     """Kernel-gradient correction C_i = M_i^-T (regularised), M_i = 1/rho_i sum_j m_j (x_j - x_i) (x) grad_i W_ij.
 
@@ -154,7 +175,7 @@ def correction_matrices(x, m, rho, start, jlist, gw, det_min, C, active):
                 C[i, a, b] = out[a, b]
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
     """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij  [1/s]  (Libersky et al. 1993).
 
@@ -201,7 +222,7 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
         L[i, 2, 2] = l22
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
            av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as):
     # as_n: integer exponent n of f_ij = (W/W(dp))^n; 0 switches the artificial stress off
@@ -304,7 +325,7 @@ def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correct
         power_as[i] = pas
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def artificial_stress(sig, rho, eps, R):
     """Gray-Monaghan-Swift artificial stress of every particle (see pair_physics)."""
     n = sig.shape[0]
@@ -336,7 +357,7 @@ def artificial_stress(sig, rho, eps, R):
                 R[i, a, b] = out[a, b]
 
 
-@nb.njit(parallel=True, cache=True)
+@_TwoWay
 def xsph_correction(v, m, rho, start, jlist, w, eps, dv):
     """XSPH (Monaghan 1989): dv_i = eps sum_j m_j / rho_ij (v_j - v_i) W_ij, rho_ij = (rho_i + rho_j)/2."""
     n = v.shape[0]

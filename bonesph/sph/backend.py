@@ -14,7 +14,12 @@ from __future__ import annotations
 import types
 from typing import Callable, Iterable
 
-__all__ = ["compile_family", "cuda_available"]
+__all__ = ["compile_family", "cuda_available", "SERIAL_BELOW"]
+
+#: Below this many particles the CPU loops run on one thread: the start-up and join of
+#: each parallel loop (tens of microseconds, up to a millisecond on a busy machine) costs
+#: more than it saves on small verification models.
+SERIAL_BELOW = 4000
 
 _CACHE: dict = {}
 

@@ -174,6 +174,9 @@ def contact_forces(
     stiffness_n_per_mm: float,
     friction_coefficient: float = DEFAULT_FRICTION_COEFFICIENT,
     v_reg: float | None = None,
+    masses: np.ndarray | None = None,
+    dt: float | None = None,
+    accelerations: np.ndarray | None = None,
 ) -> ContactResult:
     """Penalty normal force and regularised Coulomb friction on every particle.
 
@@ -190,6 +193,17 @@ def contact_forces(
         stiffness_n_per_mm: k_n [N/mm] (see :func:`penalty_stiffness`).
         friction_coefficient: Coulomb mu (>= 0), default 0.3.
         v_reg: regularisation velocity [mm/s]; None: 1e-3 of the indenter's speed.
+        masses: (n,) particle masses [t], with ``dt``: caps the friction force at
+            m |v_t| / dt, the force that stops the slip within one explicit step. Without
+            the cap a slowly sliding (or sticking) particle would have its slip reversed
+            every step by the full Coulomb force mu |f_n| (chatter, when
+            mu |f_n| dt / m > |v_t|); with it, sticking holds and sliding faster than
+            that threshold feels exactly mu |f_n|.
+        dt: the time step [s] of that cap.
+        accelerations: (n, 3) accelerations from all other forces [mm/s^2]; with
+            ``masses`` and ``dt`` the slip is judged on the trial velocity
+            v + dt a (a return mapping for friction: stick when mu |f_n| can cancel
+            the trial slip within the step, slide at exactly mu |f_n| otherwise).
 
     Returns:
         :class:`ContactResult`.
@@ -234,11 +248,16 @@ def contact_forces(
     fn_mag = k * (-g)
     f_n = fn_mag[:, None] * nv
     v_rel = vel[idx].astype(np.float64) - v_ind[None, :]
+    if accelerations is not None and dt is not None and dt > 0:
+        v_rel = v_rel + dt * np.asarray(accelerations, dtype=np.float64)[idx]
     v_n = np.einsum("ij,ij->i", v_rel, nv)
     v_t = v_rel - v_n[:, None] * nv
     vt_mag = np.sqrt(np.einsum("ij,ij->i", v_t, v_t))
     denom = np.maximum(vt_mag, v_reg)
-    coef = np.where(denom > 0.0, -mu * fn_mag / np.where(denom > 0.0, denom, 1.0), 0.0)
+    ft_mag = mu * fn_mag * vt_mag / np.where(denom > 0.0, denom, 1.0)
+    if masses is not None and dt is not None and dt > 0:
+        ft_mag = np.minimum(ft_mag, np.asarray(masses, dtype=np.float64)[idx] * vt_mag / dt)
+    coef = np.where(vt_mag > 0.0, -ft_mag / np.where(vt_mag > 0.0, vt_mag, 1.0), 0.0)
     f_t = coef[:, None] * v_t
     f = f_n + f_t
     forces[idx] = f

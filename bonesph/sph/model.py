@@ -60,6 +60,8 @@ class Loading:
         indenter: a :class:`bonesph.sph.indenters.Indenter` or None.
         indenter_speed_mm_s: speed along +z once the ramp is over [mm/s].
         ramp_time_s: the speed rises smoothly (half sine) from 0 over this time [s].
+        stop_offset_mm: the indenter stops (speed 0) once its displacement reaches this
+            [mm]; None = never.
         friction_coefficient: Coulomb mu between indenter and particles.
         contact_stiffness_n_per_mm: penalty stiffness k_n [N/mm].
         contact_radius_mm: particles interact when phi < this (default half a spacing).
@@ -74,6 +76,7 @@ class Loading:
     indenter: Any = None
     indenter_speed_mm_s: float = 0.0
     ramp_time_s: float = 0.0
+    stop_offset_mm: float | None = None
     friction_coefficient: float = 0.0
     contact_stiffness_n_per_mm: float = 0.0
     contact_radius_mm: float = 0.0
@@ -83,8 +86,10 @@ class Loading:
     roller: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     roller_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
 
-    def indenter_velocity(self, t: float) -> float:
-        """Indenter speed at time t [mm/s] (half-sine ramp, then constant)."""
+    def indenter_velocity(self, t: float, offset_mm: float = 0.0) -> float:
+        """Indenter speed at time t [mm/s] (half-sine ramp, then constant, 0 once stopped)."""
+        if self.stop_offset_mm is not None and offset_mm >= self.stop_offset_mm:
+            return 0.0
         if self.ramp_time_s > 0 and t < self.ramp_time_s:
             return self.indenter_speed_mm_s * 0.5 * (1 - np.cos(np.pi * t / self.ramp_time_s))
         return self.indenter_speed_mm_s
@@ -130,6 +135,7 @@ class State:
         f_contact: contact forces on the particles [N] (n, 3) at t.
         t: time [s]; step: step count; dt: last step [s].
         indenter_offset_mm: indenter displacement along +z from its start [mm].
+        indenter_speed: its speed over the last step [mm/s].
         indenter_force_n: force the bone exerts on the indenter along -z, i.e. the
             indentation force (positive when pushing in) [N].
         prescribed_force_n: total force the prescribed-velocity particles need to hold
@@ -148,6 +154,7 @@ class State:
     step: int = 0
     dt: float = 0.0
     indenter_offset_mm: float = 0.0
+    indenter_speed: float = 0.0
     indenter_force_n: float = 0.0
     n_contact: int = 0
     prescribed_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))

@@ -179,7 +179,7 @@ class _Work:
         # work of the forces that produced a^n, with the mean velocity at t^n
         if m.loading.indenter is not None:
             st.energy["contact_work"] += float(np.sum(st.f_contact * vbar)) * dt
-            v_ind = np.array([0.0, 0.0, lo.indenter_velocity(st.t)])
+            v_ind = np.array([0.0, 0.0, st.indenter_speed])
             # the indenter's work on the particles: (sum of contact forces) . v_indenter
             st.energy["external_work"] += float(st.f_contact.sum(axis=0) @ v_ind) * dt
         if m.settings.damping_per_s > 0:
@@ -194,7 +194,8 @@ class _Work:
         else:
             st.x += dt * st.v
         if m.loading.indenter is not None:
-            st.indenter_offset_mm += dt * lo.indenter_velocity(st.t + 0.5 * dt)
+            st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
+            st.indenter_offset_mm += dt * st.indenter_speed
 
     def update_stress(self, st: State, nl, dt: float) -> None:
         m = self.m
@@ -247,11 +248,12 @@ class _Work:
         if lo.indenter is not None:
             from bonesph.sph.contact import contact_forces
 
-            v_ind = np.array([0.0, 0.0, lo.indenter_velocity(st.t + dt)])
+            v_ind = np.array([0.0, 0.0, st.indenter_speed])
             res = contact_forces(st.x, st.v, lo.indenter, st.indenter_offset_mm, v_ind,
                                  contact_radius_mm=lo.contact_radius_mm,
                                  stiffness_n_per_mm=lo.contact_stiffness_n_per_mm,
-                                 friction_coefficient=lo.friction_coefficient)
+                                 friction_coefficient=lo.friction_coefficient, masses=m.mass,
+                                 dt=dt if dt > 0 else None, accelerations=st.acc)
             st.f_contact = res.forces
             st.indenter_force_n = res.axial_force_n
             st.n_contact = res.n_contact

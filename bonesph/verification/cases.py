@@ -176,3 +176,4 @@ def uniaxial_strain_case(quick: bool) -> list[CaseResult]:
     return [check("uniaxial_strain_elastic_slope", slope_el, M, 0.03, "MPa, K + 4G/3; " + note),
             check("uniaxial_strain_yield_stress", s_yield, sy, 0.03, "MPa, f_y (1-nu)/(1-2nu)"),
             check("uniaxial_strain_plastic_slope", slope_pl, K, 0.05, "MPa, K")]
+from bonesph.verification import contact_cases  # noqa: E402,F401  (registers)

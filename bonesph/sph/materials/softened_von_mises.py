@@ -442,6 +442,7 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
 _prange = range  # numba.prange once the kernel is built (numba reads it at compile time)
 _point = None  # the compiled stress_update_point, called by _update_range_loop
 _range_kernel = None
+_range_kernel_serial = None
 
 
 def compiled_point():
@@ -464,15 +465,22 @@ def _update_range_loop(sig, D, Wsp, dt, state, p, idx, diss):
     return total
 
 
-def _kernel():
-    global _range_kernel, _prange
+def _kernel(parallel: bool = True):
+    """The compiled loop: parallel (prange) or, for small index sets, serial."""
+    global _range_kernel, _range_kernel_serial, _prange
     if _range_kernel is None:
+        import types
+
         import numba
 
         compiled_point()
         _prange = numba.prange
         _range_kernel = numba.njit(parallel=True, cache=True)(_update_range_loop)
-    return _range_kernel
+        g = dict(_update_range_loop.__globals__, _prange=range)
+        serial = types.FunctionType(_update_range_loop.__code__, g, "_update_range_loop_serial")
+        serial.__qualname__ = "_update_range_loop_serial"
+        _range_kernel_serial = numba.njit(cache=True)(serial)
+    return _range_kernel if parallel else _range_kernel_serial
 
 
 def update_range(sig, D, Wsp, dt, state, p, idx, diss) -> float:
@@ -500,7 +508,9 @@ def update_range(sig, D, Wsp, dt, state, p, idx, diss) -> float:
     if state.ndim != 2 or state.shape[0] != n or state.shape[1] < N_STATE or diss.shape != (n,):
         raise ValueError(f"state must be (n, >={N_STATE}) and diss (n,); got {state.shape}, "
                          f"{diss.shape}")
-    return _kernel()(sig, D, Wsp, dt, state, p, idx, diss)
+    from bonesph.sph.backend import SERIAL_BELOW
+
+    return _kernel(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss)
 
 
 # --- NumPy reference ----------------------------------------------------------------
