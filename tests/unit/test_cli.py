@@ -103,3 +103,28 @@ def test_missing_voxel_size_message_says_how(tmp_path):
     np.save(p, np.zeros((8, 8, 8), np.uint8))
     r = bonesph("morphometry", p, "--window", 1, 255)
     assert r.returncode == 2 and "--voxel-size" in r.stderr
+
+
+def test_synthetic_specimen_cli_and_info(tmp_path):
+    out = tmp_path / "syn.h5"
+    vol = tmp_path / "syn.nrrd"
+    r = bonesph("specimen", "synthetic", "--bv-tv", 0.25, "--tb-th", 0.2, "--tb-sp", 0.5, "--size", 2.5, 2.5, 2.5,
+                "--voxel-size", 0.04, "--pool", 3, "--seed", 3, "--resin-mm", 0.24, "--volume-out", vol, "--out", out)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(bonesph("specimen", "info", out, "--json").stdout)
+    assert info["spacing_mm"] == pytest.approx(0.12)
+    assert info["particles_per_material"]["bone"] > 0 and info["particles_per_material"]["resin"] > 0
+    # BV/TV of the generated volume is hit to within a voxel (the cut levels are quantiles).
+    assert info["provenance"]["morphometry"]["bv_tv"] == pytest.approx(0.25, abs=0.005)
+    m = json.loads(bonesph("morphometry", vol, "--json").stdout)
+    assert m["bv_tv"] == pytest.approx(info["provenance"]["morphometry"]["bv_tv"])
+    import os
+    assert oct(os.stat(out).st_mode & 0o777) != oct(0o600)
+
+
+def test_synthetic_bad_targets_exit_2(tmp_path):
+    r = bonesph("specimen", "synthetic", "--bv-tv", 18, "--tb-th", 0.2, "--tb-sp", 0.5, "--out", tmp_path / "x.h5")
+    assert r.returncode == 2 and "error:" in r.stderr
+    r = bonesph("specimen", "synthetic", "--bv-tv", 0.2, "--out", tmp_path / "x.h5")
+    assert r.returncode == 2 and "--tb-th" in r.stderr
+    assert not (tmp_path / "x.h5").exists()
