@@ -228,6 +228,30 @@ def morphometry_cmd(
     typer.echo(f"  Tb.N   {m.tb_n_per_mm:8.4f} /mm  (BV/TV / Tb.Th)")
 
 
+@app.command("verify")
+def verify_cmd(
+    quick: bool = typer.Option(False, "--quick", help="Coarse resolutions: all cases in a few minutes on 2 cores."),
+    as_json: bool = typer.Option(False, "--json", help='Print one JSON object {"cases": [{"name", "measured", '
+                                 '"reference", "rel_error", "tolerance", "passed"}...]}.'),
+    case: Optional[list[str]] = typer.Option(None, "--case", help="Run only this case (repeatable): kernel, "
+                                             "p_wave, uniaxial_strain_plastic, softened_law, friction, flat_punch, "
+                                             "cone, energy_balance, oscillating_plate."),
+) -> None:
+    """Check the solver against analytic solutions, conservation laws and an FE reference."""
+    from bonesph.verification.framework import format_table, run_cases
+
+    def say(name):
+        typer.echo(f"[bonesph] verify: {name}", err=True)
+
+    results = run_cases(list(case) if case else None, quick=quick, progress=say)
+    if as_json:
+        _print_json({"cases": [r.as_dict() for r in results]})
+    else:
+        typer.echo(format_table(results))
+    if not all(r.passed for r in results):
+        raise typer.Exit(1)
+
+
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),

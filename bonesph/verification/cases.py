@@ -177,3 +177,154 @@ def uniaxial_strain_case(quick: bool) -> list[CaseResult]:
             check("uniaxial_strain_yield_stress", s_yield, sy, 0.03, "MPa, f_y (1-nu)/(1-2nu)"),
             check("uniaxial_strain_plastic_slope", slope_pl, K, 0.05, "MPa, K")]
 from bonesph.verification import contact_cases  # noqa: E402,F401  (registers)
+
+
+# --------------------------------------------------------------------------------------
+# 7. oscillating plate (Gray, Monaghan & Swift 2001), free sides: beam form
+# --------------------------------------------------------------------------------------
+def _cantilever_mode(xi: np.ndarray, kL: float = 1.8751040687) -> np.ndarray:
+    """First clamped-free mode shape f(x/L), f(0) = 0, normalised to f(1) = 1."""
+    def f(s):
+        k = kL * s
+        a = (math.cos(kL) + math.cosh(kL)) / (math.sin(kL) + math.sinh(kL))
+        return (np.cos(k) - np.cosh(k)) - a * (np.sin(k) - np.sinh(k))
+
+    return f(xi) / f(1.0)
+
+
+@register("oscillating_plate")
+def plate_case(quick: bool) -> list[CaseResult]:
+    """Cantilever plate of GMS 2001 (L = 0.2 m, H = 0.02 m, rho = 1000 kg/m^3, E = 2 MPa,
+    nu = 0.3975), square cross-section H x H with free sides, clamped by fixed particles
+    at x < 0, started with its first-mode velocity profile.
+
+    Reference (Euler-Bernoulli beam, free sides): omega^2 = E H^2 k^4 / (12 rho),
+    kL = 1.8751; period 2 pi / omega. Energy: kinetic + internal stays at its initial
+    value (no viscosity), drift over two periods under 5 % of it.
+    """
+    module, par = _elastic(E=2.0, nu=0.3975, rho=1e-9)
+    L, H = 200.0, 20.0
+    nh = 5 if quick else 8
+    dx = H / nh
+    nl = int(round(L / dx))
+    n_clamp = 3
+    x = lattice(nl + n_clamp, nh, nh, dx, origin=(-n_clamp * dx, 0.0, 0.0))
+    fixed = np.flatnonzero(x[:, 0] < 0)
+    settings = SolverSettings(kernel_correction=True, av_alpha=0.0, artificial_stress_eps=0.0)
+    model = single_material_model(x, dx, module, par, settings=settings, loading=Loading(fixed=fixed))
+    st = initial_state(model)
+    k = 1.8751040687 / L
+    omega = math.sqrt(par.youngs_modulus_mpa * H**2 * k**4 / (12 * par.density_t_per_mm3))
+    period = 2 * math.pi / omega
+    v_tip = 1e-4 * par.wave_speed  # small amplitude: tip deflection ~ v_tip / omega ~ 1 mm
+    xs = model.x0
+    free = xs[:, 0] > 0
+    st.v[free, 2] = v_tip * _cantilever_mode(xs[free, 0] / L)
+    e0 = 0.5 * float(np.sum(model.mass * st.v[:, 2] ** 2))
+    tip = np.flatnonzero(xs[:, 0] > L - dx)
+    crossings = []
+    prev = float(st.v[tip, 2].mean())
+    t_prev = 0.0
+    while st.t < 2.2 * period and len(crossings) < 5:
+        step(model, st)
+        vt = float(st.v[tip, 2].mean())
+        if prev > 0 >= vt or prev < 0 <= vt:
+            crossings.append(t_prev + prev / (prev - vt) * (st.t - t_prev))
+        prev, t_prev = vt, st.t
+    # zero crossings of the tip velocity are half a period apart
+    measured = 2 * float(np.mean(np.diff(crossings)))
+    e = st.energy
+    drift = (e["kinetic"] + e["internal"] - e["artificial_stress_work"] - e0) / e0
+    note = f"s; {nh} particles through H, dx {dx:g} mm, {len(crossings)} zero crossings"
+    return [check("plate_period", measured, period, 0.05, note),
+            check("plate_energy_drift", drift, 0.0, 0.05, "relative to the initial kinetic energy", absolute=True)]
+
+
+# --------------------------------------------------------------------------------------
+# 4. the softened law: material point and compressed block
+# --------------------------------------------------------------------------------------
+def _uniaxial_stress_path(module, params, strains: np.ndarray) -> np.ndarray:
+    """Drive one material point in uniaxial stress along z: the lateral strain rates are
+    iterated (Newton with the elastic compliance) until sigma_xx = sigma_yy = 0."""
+    p = module.pack(params)
+    E, nu = params.youngs_modulus_mpa, params.poisson_ratio
+    sig = np.zeros((1, 3, 3))
+    state = np.zeros((1, module.N_STATE))
+    W = np.zeros((1, 3, 3))
+    diss = np.zeros(1)
+    out = [0.0]
+    dt = 1.0
+    for de in np.diff(strains):
+        lat = -nu * de
+        for _ in range(50):
+            s_try = sig.copy()
+            st_try = state.copy()
+            D = np.zeros((1, 3, 3))
+            D[0, 0, 0] = D[0, 1, 1] = lat
+            D[0, 2, 2] = de
+            module.update_range(s_try, D, W, dt, st_try, p, np.array([0]), diss)
+            r = 0.5 * (s_try[0, 0, 0] + s_try[0, 1, 1])
+            if abs(r) < 1e-12 * max(1.0, abs(s_try[0, 2, 2])):
+                break
+            lat -= r * (1 - nu) / E  # lateral compliance of an elastic point in that state
+        sig, state = s_try, st_try
+        out.append(sig[0, 2, 2])
+    return np.array(out)
+
+
+@register("softened_law")
+def softened_case(quick: bool) -> list[CaseResult]:
+    """The study's softened von Mises law (E 300, f_y 5, eps_f 0.5, f_r 1 MPa).
+
+    (a) A material point in uniaxial stress reproduces the input curve sigma(eps) at
+    every tabulated point (exact up to the strain-increment split of the return map).
+    (b) A block of particles compressed between frictionless platens reproduces E and
+    f_y within 5 % (uniaxial stress, homogeneous).
+    """
+    from bonesph.sph.materials import softened_von_mises as svm
+
+    par = svm.SoftenedVonMisesParams()
+    out = []
+    eps_tab, sig_tab = par.curve_points
+    grid = np.unique(np.concatenate([np.linspace(0, 0.7, 141), eps_tab]))
+    path = -_uniaxial_stress_path(svm, par, -grid)  # compression, magnitudes
+    want = np.interp(grid, np.concatenate([[0.0], eps_tab]), np.concatenate([[0.0], sig_tab]))
+    err = float(np.max(np.abs(path - want)) / par.yield_stress_mpa)
+    out.append(check("softened_law_material_point", err, 0.0, 1e-6,
+                     "max |sigma - sigma_table| / f_y along 0..0.7 strain, uniaxial stress", absolute=True))
+    dx = 0.1
+    nxy, nz = 6, (12 if quick else 20)
+    x = lattice(nxy, nxy, nz, dx)
+    n = len(x)
+    H = nz * dx
+    top = np.flatnonzero(x[:, 2] < dx)
+    bottom = np.flatnonzero(x[:, 2] > H - dx)
+    t_transit = H / par.wave_speed
+    eps_end = 0.04
+    T = (80 if quick else 200) * t_transit
+    lo = Loading(prescribed=top, prescribed_velocity=np.array([0.0, 0.0, eps_end * H / T]), roller=bottom,
+                 roller_axes=np.array([False, False, True]))
+    model = single_material_model(x, dx, svm, par, loading=lo, settings=quasi_static_settings())
+    st = initial_state(model)
+    xs = model.x0
+    g_top = np.flatnonzero(np.abs(xs[:, 2] - 2.5 * dx) < 1e-9)
+    g_bot = np.flatnonzero(np.abs(xs[:, 2] - (H - 2.5 * dx)) < 1e-9)
+    l0 = float(xs[g_bot, 2].mean() - xs[g_top, 2].mean())
+    area = (nxy * dx) ** 2
+    eps, sig = [], []
+    while st.t < T:
+        step(model, st)
+        if st.step % 10 == 0:
+            ell = float(st.x[g_bot, 2].mean() - st.x[g_top, 2].mean())
+            eps.append(-math.log(ell / l0))
+            sig.append(float(st.prescribed_force_n[2]) / area)  # platen force / area, compression > 0
+    eps = np.array(eps)
+    sig = np.array(sig)
+    ey = par.yield_stress_mpa / par.youngs_modulus_mpa
+    el = (eps > 0.2 * ey) & (eps < 0.7 * ey)
+    E_meas = np.polyfit(eps[el], sig[el], 1)[0]
+    fy_meas = float(sig.max())
+    note = f"block {nxy}x{nxy}x{nz}, dx {dx} mm, frictionless platens, corrected kernel"
+    out.append(check("softened_block_youngs_modulus", E_meas, par.youngs_modulus_mpa, 0.05, "MPa; " + note))
+    out.append(check("softened_block_yield_stress", fy_meas, par.yield_stress_mpa, 0.05, "MPa, peak stress"))
+    return out
