@@ -38,8 +38,10 @@ class _TwoWay:
 _K = compile_family([_k.cubic_w, _k.cubic_dwdr, _k.wendland_w, _k.wendland_dwdr, _k.kernel_w, _k.kernel_dwdr])
 kernel_w = _K.kernel_w
 kernel_dwdr = _K.kernel_dwdr
-_P = compile_family([_pp.inv3_or_identity, _pp.monaghan_viscosity, _pp.sym_eig3, _pp.artificial_stress_tensor])
+_P = compile_family([_pp.inv3_or_identity, _pp.monaghan_viscosity, _pp.sym_eig3, _pp.artificial_stress_tensor,
+                     _pp.pinv3, _pp.correction_inverse])
 inv3_or_identity = _P.inv3_or_identity
+correction_inverse = _P.correction_inverse
 monaghan_viscosity = _P.monaghan_viscosity
 artificial_stress_tensor = _P.artificial_stress_tensor
 
@@ -152,7 +154,8 @@ def correction_matrices(x, m, rho, start, jlist, gw, det_min, C, active):
     """Kernel-gradient correction C_i = M_i^-T (regularised), M_i = 1/rho_i sum_j m_j (x_j - x_i) (x) grad_i W_ij.
 
     Randles & Libersky 1996; Bonet & Lok 1999. Where |det M| <= det_min (neighbours in a
-    plane or on a line: struts one particle thick) C = I and active[i] = 0.
+    plane or on a line: struts one particle thick) C is the pseudo-inverse, which corrects
+    the directions the neighbourhood spans, and active[i] = 0.
     """
     n = x.shape[0]
     for i in nb.prange(n):
@@ -169,7 +172,9 @@ def correction_matrices(x, m, rho, start, jlist, gw, det_min, C, active):
             for b in range(3):
                 Mt[a, b] = M[b, a]
         out = np.empty((3, 3))
-        active[i] = inv3_or_identity(Mt, det_min, out)
+        S = np.empty((3, 3))
+        Q = np.empty((3, 3))
+        active[i] = correction_inverse(Mt, det_min, out, S, Q)
         for a in range(3):
             for b in range(3):
                 C[i, a, b] = out[a, b]

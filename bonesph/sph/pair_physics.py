@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "artificial_stress_tensor"]
+__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "pinv3", "correction_inverse",
+           "artificial_stress_tensor"]
 
 
 def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta):
@@ -118,3 +119,49 @@ def artificial_stress_tensor(sig, rho, eps, out, Q):
             for a in range(3):
                 for b in range(3):
                     out[a, b] += rk * Q[a, k] * Q[b, k]
+
+
+def pinv3(A, rel_tol, out, S, Q):
+    """Moore-Penrose pseudo-inverse of a 3x3 matrix: A+ = (A^T A)+ A^T.
+
+    (A^T A) is symmetric, so its pseudo-inverse comes from the Jacobi eigen-decomposition,
+    dropping eigenvalues below rel_tol x the largest. ``S`` and ``Q`` are scratch.
+    Returns the rank kept (0..3).
+    """
+    for a in range(3):
+        for b in range(3):
+            acc = 0.0 * A[0, 0]
+            for k in range(3):
+                acc += A[k, a] * A[k, b]
+            S[a, b] = acc
+    sym_eig3(S, Q)
+    lmax = max(S[0, 0], max(S[1, 1], S[2, 2]))
+    rank = 0.0
+    # (A^T A)+ = Q diag(1/l) Q^T on the kept eigenvalues; then times A^T
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = 0.0 * A[0, 0]
+    for k in range(3):
+        lam = S[k, k]
+        if lam > rel_tol * lmax and lam > 0.0:
+            rank += 1.0
+            inv = 1.0 / lam
+            for a in range(3):
+                for b in range(3):
+                    # out += inv q_k q_k^T A^T  ->  out[a, b] += inv q_ka sum_c q_kc A[b, c]
+                    qa = Q[a, k] * inv
+                    qa_at = 0.0 * A[0, 0]
+                    for c in range(3):
+                        qa_at += Q[c, k] * A[b, c]
+                    out[a, b] += qa * qa_at
+    return rank
+
+
+def correction_inverse(A, det_min, out, S, Q):
+    """C = A^-1 when |det A| > det_min, else the pseudo-inverse A+ (rank-deficient
+    neighbourhoods: a strut one particle thick keeps its axial direction corrected).
+    Returns 1.0 when the full inverse was used, 0.0 otherwise."""
+    full = inv3_or_identity(A, det_min, out)
+    if full == 0.0:
+        pinv3(A, 1e-3, out, S, Q)
+    return full

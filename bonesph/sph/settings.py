@@ -18,10 +18,15 @@ class SolverSettings:
         kernel: 'cubic' (M4 B-spline, default) or 'wendland_c2'.
         h_factor: smoothing length h = h_factor x particle spacing (support 2h). 1.2
             reaches the second lattice shell, enough for struts a few particles thick.
-        kernel_correction: Randles-Libersky / Bonet-Lok gradient correction. Makes the
-            gradient of linear fields exact wherever the neighbourhood is not degenerate
-            (free surfaces included); switched off automatically per particle where the
-            correction matrix is singular (|det| <= correction_det_min).
+        kernel_correction: Randles-Libersky / Bonet-Lok gradient correction (default on).
+            Makes the gradient of linear fields exact wherever the neighbourhood is not
+            degenerate (free surfaces included); where the correction matrix is singular
+            (|det| <= correction_det_min: struts one particle thick) its pseudo-inverse
+            corrects the directions the neighbours span. Measured (benchmarks/
+            thin_struts.py, uniaxial compression, E_app/E for struts 1/2/3/4/6 particles
+            wide): uncorrected 0.13/0.37/0.52/0.60/0.68, corrected 1.38/1.02/1.04/1.03/1.04;
+            a P-wave in a 6 x 6 particle column travels 15 % slow uncorrected, 0.8 %
+            corrected. Trabeculae are 1-3 particles thick, hence the default.
         correction_det_min: the singularity threshold of the correction matrix (which
             is the identity in a full neighbourhood).
         av_alpha: Monaghan viscosity, linear term. 1.0 damps the high-frequency
@@ -30,7 +35,10 @@ class SolverSettings:
             the energy balance. Use 0 for wave-propagation checks.
         av_beta: Monaghan viscosity, quadratic term (shocks only); 0 for quasi-static.
         artificial_stress_eps: Gray-Monaghan-Swift epsilon (0.3 in their paper); 0 turns
-            it off. Counters the tensile instability in stretched regions.
+            it off (default). It counters the tensile instability of the uncorrected
+            scheme; with the corrected kernel it injected energy into the oscillating
+            plate (x8 within 0.75 period at 0.3) while the plate without it stayed
+            stable and conserved energy, so it is off unless asked for.
         artificial_stress_n: the exponent n of f_ij = (W(r)/W(dp))^n (GMS: 4).
         xsph_eps: XSPH velocity smoothing of the position update (Monaghan 1989); 0 =
             off (default: it alters the kinematics of a solid).
@@ -46,11 +54,11 @@ class SolverSettings:
 
     kernel: str = "cubic"
     h_factor: float = 1.2
-    kernel_correction: bool = False
+    kernel_correction: bool = True
     correction_det_min: float = 1e-3
     av_alpha: float = 1.0
     av_beta: float = 0.0
-    artificial_stress_eps: float = 0.3
+    artificial_stress_eps: float = 0.0
     artificial_stress_n: int = 4
     xsph_eps: float = 0.0
     cfl: float = 0.3
