@@ -1,0 +1,301 @@
+"""The per-particle bodies of the solver's loops, written once for the CPU and the GPU.
+
+Each ``*_body(i, ...)`` does the work of particle ``i``. The CPU launchers
+(:mod:`bonesph.sph._cpu`) call them inside ``prange`` loops; the CUDA launchers
+(:mod:`bonesph.sph._cuda`) call them from thread-indexed kernels. Both compile these same
+functions through :func:`bonesph.sph.backend.compile_family`. Scratch 3x3 arrays are
+passed in (np.empty on the CPU, cuda.local.array on the GPU): the bodies allocate nothing.
+
+Equations (Libersky et al. 1993; Randles & Libersky 1996; Monaghan 1992; Gray, Monaghan &
+Swift 2001; Monaghan 1989):
+
+- correction  C_i = M_i^-T, M_i = 1/rho_i sum_j m_j (x_j - x_i) (x) grad_i W_ij
+- velocity gradient  L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij
+- acceleration  a_i = sum_j m_j [sig_i C_i/rho_i^2 + sig_j C_j/rho_j^2 - Pi_ij I
+  + f_ij^n (R_i + R_j)] . grad_i W_ij
+- XSPH  dv_i = eps sum_j m_j / rho_ij (v_j - v_i) W_ij
+"""
+
+from __future__ import annotations
+
+import math
+
+from bonesph.sph.kernels import kernel_dwdr, kernel_w
+from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
+
+__all__ = ["cell_coords", "count_body", "fill_body", "correction_body", "velocity_gradient_body", "forces_body",
+           "artificial_stress_body", "xsph_body", "FAMILY"]
+
+
+def cell_coords(x, lo, cell_size, ncell, i):
+    """Cell (cx, cy, cz) of particle i (clamped to the grid)."""
+    cx = min(int((x[i, 0] - lo[0]) / cell_size[0]), ncell[0] - 1)
+    cy = min(int((x[i, 1] - lo[1]) / cell_size[1]), ncell[1] - 1)
+    cz = min(int((x[i, 2] - lo[2]) / cell_size[2]), ncell[2] - 1)
+    return cx, cy, cz
+
+
+def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
+    """Number of particles within sqrt(r2max) of particle i, self excluded."""
+    cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
+    c = 0
+    for dz in range(-1, 2):
+        z = cz + dz
+        if z < 0 or z >= ncell[2]:
+            continue
+        for dy in range(-1, 2):
+            y = cy + dy
+            if y < 0 or y >= ncell[1]:
+                continue
+            row = (z * ncell[1] + y) * ncell[0]
+            xa = max(cx - 1, 0)
+            xb = min(cx + 1, ncell[0] - 1)
+            # cells x-1 .. x+1 of a row are contiguous in the sorted order
+            for p in range(cell_start[row + xa], cell_start[row + xb + 1]):
+                j = order[p]
+                if j == i:
+                    continue
+                d0 = x[i, 0] - x[j, 0]
+                d1 = x[i, 1] - x[j, 1]
+                d2 = x[i, 2] - x[j, 2]
+                if d0 * d0 + d1 * d1 + d2 * d2 < r2max:
+                    c += 1
+    return c
+
+
+def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw):
+    """Neighbours of i with W and grad_i W_ij = dW/dr (x_i - x_j)/r, into its CSR row."""
+    cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
+    p_out = start[i]
+    for dz in range(-1, 2):
+        z = cz + dz
+        if z < 0 or z >= ncell[2]:
+            continue
+        for dy in range(-1, 2):
+            y = cy + dy
+            if y < 0 or y >= ncell[1]:
+                continue
+            row = (z * ncell[1] + y) * ncell[0]
+            xa = max(cx - 1, 0)
+            xb = min(cx + 1, ncell[0] - 1)
+            for p in range(cell_start[row + xa], cell_start[row + xb + 1]):
+                j = order[p]
+                if j == i:
+                    continue
+                d0 = x[i, 0] - x[j, 0]
+                d1 = x[i, 1] - x[j, 1]
+                d2 = x[i, 2] - x[j, 2]
+                r2 = d0 * d0 + d1 * d1 + d2 * d2
+                if r2 < r2max:
+                    r = math.sqrt(r2)
+                    jlist[p_out] = j
+                    w[p_out] = kernel_w(kernel, r, h)
+                    f = kernel_dwdr(kernel, r, h) / r
+                    gw[p_out, 0] = f * d0
+                    gw[p_out, 1] = f * d1
+                    gw[p_out, 2] = f * d2
+                    p_out += 1
+
+
+def correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q):
+    """C_i (pseudo-inverse where M_i is singular); active[i] = 1 for a full inverse."""
+    for a in range(3):
+        for b in range(3):
+            Mt[a, b] = 0.0 * x[i, 0]
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        vj = m[j] / rho[i]
+        for a in range(3):
+            dxa = vj * (x[j, a] - x[i, a])
+            for b in range(3):
+                Mt[b, a] += dxa * gw[p, b]  # transposed: Mt = M^T
+    active[i] = correction_inverse(Mt, det_min, out, S, Q)
+    for a in range(3):
+        for b in range(3):
+            C[i, a, b] = out[a, b]
+
+
+def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L):
+    """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij [1/s]."""
+    l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
+    vi0 = v[i, 0]
+    vi1 = v[i, 1]
+    vi2 = v[i, 2]
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        f = m[j] / rho[i]
+        g0 = gw[p, 0]
+        g1 = gw[p, 1]
+        g2 = gw[p, 2]
+        if use_correction:
+            c0 = C[i, 0, 0] * g0 + C[i, 0, 1] * g1 + C[i, 0, 2] * g2
+            c1 = C[i, 1, 0] * g0 + C[i, 1, 1] * g1 + C[i, 1, 2] * g2
+            c2 = C[i, 2, 0] * g0 + C[i, 2, 1] * g1 + C[i, 2, 2] * g2
+            g0 = c0
+            g1 = c1
+            g2 = c2
+        d0 = f * (v[j, 0] - vi0)
+        d1 = f * (v[j, 1] - vi1)
+        d2 = f * (v[j, 2] - vi2)
+        l00 += d0 * g0
+        l01 += d0 * g1
+        l02 += d0 * g2
+        l10 += d1 * g0
+        l11 += d1 * g1
+        l12 += d1 * g2
+        l20 += d2 * g0
+        l21 += d2 * g1
+        l22 += d2 * g2
+    L[i, 0, 0] = l00
+    L[i, 0, 1] = l01
+    L[i, 0, 2] = l02
+    L[i, 1, 0] = l10
+    L[i, 1, 1] = l11
+    L[i, 1, 2] = l12
+    L[i, 2, 0] = l20
+    L[i, 2, 1] = l21
+    L[i, 2, 2] = l22
+
+
+def forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta,
+                as_n, w_dp, acc, power_av, power_as):
+    """Acceleration of particle i [mm/s^2]; power_av[i] viscous dissipation rate and
+    power_as[i] artificial-stress power (half of each pair's) [mJ/s]."""
+    a0 = 0.0 * x[i, 0]
+    a1 = 0.0 * x[i, 0]
+    a2 = 0.0 * x[i, 0]
+    pav = 0.0 * x[i, 0]
+    pas = 0.0 * x[i, 0]
+    ri2 = 1.0 / (rho[i] * rho[i])
+    # A_i = sig_i C_i / rho_i^2, reused for every neighbour
+    if use_correction:
+        A00 = (sig[i, 0, 0] * C[i, 0, 0] + sig[i, 0, 1] * C[i, 1, 0] + sig[i, 0, 2] * C[i, 2, 0]) * ri2
+        A01 = (sig[i, 0, 0] * C[i, 0, 1] + sig[i, 0, 1] * C[i, 1, 1] + sig[i, 0, 2] * C[i, 2, 1]) * ri2
+        A02 = (sig[i, 0, 0] * C[i, 0, 2] + sig[i, 0, 1] * C[i, 1, 2] + sig[i, 0, 2] * C[i, 2, 2]) * ri2
+        A10 = (sig[i, 1, 0] * C[i, 0, 0] + sig[i, 1, 1] * C[i, 1, 0] + sig[i, 1, 2] * C[i, 2, 0]) * ri2
+        A11 = (sig[i, 1, 0] * C[i, 0, 1] + sig[i, 1, 1] * C[i, 1, 1] + sig[i, 1, 2] * C[i, 2, 1]) * ri2
+        A12 = (sig[i, 1, 0] * C[i, 0, 2] + sig[i, 1, 1] * C[i, 1, 2] + sig[i, 1, 2] * C[i, 2, 2]) * ri2
+        A20 = (sig[i, 2, 0] * C[i, 0, 0] + sig[i, 2, 1] * C[i, 1, 0] + sig[i, 2, 2] * C[i, 2, 0]) * ri2
+        A21 = (sig[i, 2, 0] * C[i, 0, 1] + sig[i, 2, 1] * C[i, 1, 1] + sig[i, 2, 2] * C[i, 2, 1]) * ri2
+        A22 = (sig[i, 2, 0] * C[i, 0, 2] + sig[i, 2, 1] * C[i, 1, 2] + sig[i, 2, 2] * C[i, 2, 2]) * ri2
+    else:
+        A00 = sig[i, 0, 0] * ri2
+        A01 = sig[i, 0, 1] * ri2
+        A02 = sig[i, 0, 2] * ri2
+        A10 = sig[i, 1, 0] * ri2
+        A11 = sig[i, 1, 1] * ri2
+        A12 = sig[i, 1, 2] * ri2
+        A20 = sig[i, 2, 0] * ri2
+        A21 = sig[i, 2, 1] * ri2
+        A22 = sig[i, 2, 2] * ri2
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        g0 = gw[p, 0]
+        g1 = gw[p, 1]
+        g2 = gw[p, 2]
+        rj2 = 1.0 / (rho[j] * rho[j])
+        t0 = A00 * g0 + A01 * g1 + A02 * g2
+        t1 = A10 * g0 + A11 * g1 + A12 * g2
+        t2 = A20 * g0 + A21 * g1 + A22 * g2
+        if use_correction:
+            h0 = C[j, 0, 0] * g0 + C[j, 0, 1] * g1 + C[j, 0, 2] * g2
+            h1 = C[j, 1, 0] * g0 + C[j, 1, 1] * g1 + C[j, 1, 2] * g2
+            h2 = C[j, 2, 0] * g0 + C[j, 2, 1] * g1 + C[j, 2, 2] * g2
+        else:
+            h0 = g0
+            h1 = g1
+            h2 = g2
+        t0 += (sig[j, 0, 0] * h0 + sig[j, 0, 1] * h1 + sig[j, 0, 2] * h2) * rj2
+        t1 += (sig[j, 1, 0] * h0 + sig[j, 1, 1] * h1 + sig[j, 1, 2] * h2) * rj2
+        t2 += (sig[j, 2, 0] * h0 + sig[j, 2, 1] * h1 + sig[j, 2, 2] * h2) * rj2
+        vx = v[i, 0] - v[j, 0]
+        vy = v[i, 1] - v[j, 1]
+        vz = v[i, 2] - v[j, 2]
+        if av_alpha > 0.0 or av_beta > 0.0:
+            pi_ij = monaghan_viscosity(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], vx, vy, vz, h,
+                                       0.5 * (c_sound[i] + c_sound[j]), 0.5 * (rho[i] + rho[j]), av_alpha, av_beta)
+            if pi_ij != 0.0:
+                t0 -= pi_ij * g0
+                t1 -= pi_ij * g1
+                t2 -= pi_ij * g2
+                # pair dissipation m_i m_j Pi_ij v_ij . grad W, half to i
+                pav += 0.5 * m[i] * m[j] * pi_ij * (vx * g0 + vy * g1 + vz * g2)
+        if as_n > 0:
+            fr = w[p] / w_dp
+            fn = fr
+            for _ in range(as_n - 1):
+                fn *= fr
+            u0 = fn * ((R[i, 0, 0] + R[j, 0, 0]) * g0 + (R[i, 0, 1] + R[j, 0, 1]) * g1
+                       + (R[i, 0, 2] + R[j, 0, 2]) * g2)
+            u1 = fn * ((R[i, 1, 0] + R[j, 1, 0]) * g0 + (R[i, 1, 1] + R[j, 1, 1]) * g1
+                       + (R[i, 1, 2] + R[j, 1, 2]) * g2)
+            u2 = fn * ((R[i, 2, 0] + R[j, 2, 0]) * g0 + (R[i, 2, 1] + R[j, 2, 1]) * g1
+                       + (R[i, 2, 2] + R[j, 2, 2]) * g2)
+            t0 += u0
+            t1 += u1
+            t2 += u2
+            pas += 0.5 * m[i] * m[j] * (vx * u0 + vy * u1 + vz * u2)
+        a0 += m[j] * t0
+        a1 += m[j] * t1
+        a2 += m[j] * t2
+    acc[i, 0] = a0
+    acc[i, 1] = a1
+    acc[i, 2] = a2
+    power_av[i] = pav
+    power_as[i] = pas
+
+
+def artificial_stress_body(i, sig, rho, eps, R, s, out, Q):
+    """R_i of Gray, Monaghan & Swift (2001); zero without an eigen-decomposition when no
+    principal stress is tensile (-sigma positive semi-definite, Sylvester's test)."""
+    s00 = sig[i, 0, 0]
+    s11 = sig[i, 1, 1]
+    s22 = sig[i, 2, 2]
+    m01 = s00 * s11 - sig[i, 0, 1] * sig[i, 0, 1]
+    m02 = s00 * s22 - sig[i, 0, 2] * sig[i, 0, 2]
+    m12 = s11 * s22 - sig[i, 1, 2] * sig[i, 1, 2]
+    det = (s00 * (s11 * s22 - sig[i, 1, 2] * sig[i, 2, 1])
+           - sig[i, 0, 1] * (sig[i, 1, 0] * s22 - sig[i, 1, 2] * sig[i, 2, 0])
+           + sig[i, 0, 2] * (sig[i, 1, 0] * sig[i, 2, 1] - s11 * sig[i, 2, 0]))
+    if s00 <= 0.0 and s11 <= 0.0 and s22 <= 0.0 and m01 >= 0.0 and m02 >= 0.0 and m12 >= 0.0 and det <= 0.0:
+        for a in range(3):
+            for b in range(3):
+                R[i, a, b] = 0.0 * s00
+        return
+    for a in range(3):
+        for b in range(3):
+            s[a, b] = sig[i, a, b]
+    artificial_stress_tensor(s, rho[i], eps, out, Q)
+    for a in range(3):
+        for b in range(3):
+            R[i, a, b] = out[a, b]
+
+
+def xsph_body(i, v, m, rho, start, jlist, w, eps, dv):
+    """XSPH velocity correction of particle i [mm/s]."""
+    s0 = 0.0 * v[i, 0]
+    s1 = 0.0 * v[i, 0]
+    s2 = 0.0 * v[i, 0]
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        f = eps * m[j] * w[p] / (0.5 * (rho[i] + rho[j]))
+        s0 += f * (v[j, 0] - v[i, 0])
+        s1 += f * (v[j, 1] - v[i, 1])
+        s2 += f * (v[j, 2] - v[i, 2])
+    dv[i, 0] = s0
+    dv[i, 1] = s1
+    dv[i, 2] = s2
+
+
+def family():
+    """All single-source functions the loops need, callees before callers."""
+    from bonesph.sph import kernels as k
+    from bonesph.sph import pair_physics as pp
+
+    return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
+            pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
+            pp.correction_inverse, cell_coords, count_body, fill_body, correction_body, velocity_gradient_body,
+            forces_body, artificial_stress_body, xsph_body]
+
+
+FAMILY = family
