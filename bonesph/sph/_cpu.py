@@ -27,6 +27,7 @@ velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
 artificial_stress_body = _F.artificial_stress_body
 xsph_body = _F.xsph_body
+contact_body = _F.contact_body
 
 
 class _TwoWay:
@@ -128,3 +129,13 @@ def xsph_correction(v, m, rho, start, jlist, w, eps, dv):
     """XSPH velocity correction of every particle [mm/s]."""
     for i in nb.prange(v.shape[0]):
         xsph_body(i, v, m, rho, start, jlist, w, eps, dv)
+
+
+@_TwoWay
+def contact(x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out, diss_out,
+            flag_out):
+    """Contact forces of a revolved indenter on every particle (see contact_body)."""
+    for i in nb.prange(x.shape[0]):
+        out9 = np.empty(9)
+        contact_body(i, x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out,
+                     diss_out, flag_out, out9)

@@ -28,14 +28,16 @@ def compile_family(functions: Iterable[Callable], target: str = "cpu") -> types.
     """Compile functions that call one another, for one target.
 
     Args:
-        functions: plain Python functions, callees before callers.
+        functions: plain Python functions, callees before callers; an item may be a
+            (name, function) pair to compile a function under another name (the name its
+            callers use).
         target: 'cpu' (numba.njit, inlined, cached on disk) or 'cuda' (device functions).
 
     Returns:
         A namespace with one compiled function per name.
     """
-    functions = tuple(functions)
-    key = (target, tuple((f.__module__, f.__qualname__) for f in functions))
+    items = tuple(f if isinstance(f, tuple) else (f.__name__, f) for f in functions)
+    key = (target, tuple((name, f.__module__, f.__qualname__) for name, f in items))
     if key in _CACHE:
         return _CACHE[key]
     if target == "cpu":
@@ -49,13 +51,13 @@ def compile_family(functions: Iterable[Callable], target: str = "cpu") -> types.
     else:
         raise ValueError(f"unknown target {target!r}: 'cpu' or 'cuda'")
     compiled: dict[str, Callable] = {}
-    for fn in functions:
+    for name, fn in items:
         g = dict(fn.__globals__)
         g.update(compiled)
-        clone = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+        clone = types.FunctionType(fn.__code__, g, name, fn.__defaults__, fn.__closure__)
         clone.__qualname__ = fn.__qualname__
         clone.__module__ = fn.__module__
-        compiled[fn.__name__] = jit(clone)
+        compiled[name] = jit(clone)
     ns = types.SimpleNamespace(**compiled)
     _CACHE[key] = ns
     return ns

@@ -278,14 +278,16 @@ def contact_forces(
 # ----------------------------------------------------------------------------------------
 def _contact_force_point_src(
     x, y, z, vx, vy, vz, ivx, ivy, ivz, offset, params,
-    contact_radius, stiffness, mu, v_reg, out,
+    contact_radius, stiffness, mu, v_reg, slip_cap, out,
 ):
     """Contact force on one particle from a packed revolved indenter; returns 1 in contact.
 
     Args: particle position (x, y, z) [mm] and velocity (vx, vy, vz) [mm/s]; indenter
     velocity (ivx, ivy, ivz) [mm/s] and displacement ``offset`` along its axis [mm];
     ``params`` from :meth:`RevolvedIndenter.pack`; r_c [mm], k_n [N/mm], mu, v_reg
-    [mm/s]; ``out`` a float64 array of ``CONTACT_OUT_SIZE`` (9) entries receiving:
+    [mm/s]; ``slip_cap`` = m/dt [t/s] caps |f_t| at slip_cap |v_t| (0 = no cap): pass the
+    trial velocity v + dt a as (vx, vy, vz) for the friction return mapping of
+    :func:`contact_forces`; ``out`` a float64 array of ``CONTACT_OUT_SIZE`` (9) entries receiving:
 
     - out[0:3] force on the particle [N] (zero when not in contact)
     - out[3:6] the indenter's outward normal at the particle (when in contact; zero
@@ -348,9 +350,14 @@ def _contact_force_point_src(
     denom = vt
     if v_reg > denom:
         denom = v_reg
-    coef = 0.0
+    ft = 0.0
     if denom > 0.0:
-        coef = -mu * fn / denom
+        ft = mu * fn * vt / denom
+    if slip_cap > 0.0 and ft > slip_cap * vt:
+        ft = slip_cap * vt
+    coef = 0.0
+    if vt > 0.0:
+        coef = -ft / vt
     ftx = coef * tx
     fty = coef * ty
     ftz = coef * tz

@@ -24,7 +24,7 @@ from bonesph.sph.kernels import kernel_dwdr, kernel_w
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
 __all__ = ["cell_coords", "count_body", "fill_body", "correction_body", "velocity_gradient_body", "forces_body",
-           "artificial_stress_body", "xsph_body", "FAMILY"]
+           "artificial_stress_body", "xsph_body", "contact_body", "family"]
 
 
 def cell_coords(x, lo, cell_size, ncell, i):
@@ -287,15 +287,41 @@ def xsph_body(i, v, m, rho, start, jlist, w, eps, dv):
     dv[i, 2] = s2
 
 
+def contact_body(i, x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out,
+                 diss_out, flag_out, out9):
+    """Penalty contact with Coulomb friction on particle i (revolved indenter moving along
+    +z at ivz): the friction acts on the trial slip v + dt a and is capped at m |v_t| / dt
+    (stick within the step), see bonesph.sph.contact. Writes the particle's contact force
+    [N], its friction dissipation rate [mJ/s] and 1/0 in contact."""
+    cap = 0.0 * dt
+    tx = v[i, 0]
+    ty = v[i, 1]
+    tz = v[i, 2]
+    if dt > 0.0:
+        cap = mass[i] / dt
+        tx += dt * acc[i, 0]
+        ty += dt * acc[i, 1]
+        tz += dt * acc[i, 2]
+    flag = contact_force_point(x[i, 0], x[i, 1], x[i, 2], tx, ty, tz, 0.0 * ivz, 0.0 * ivz, ivz, offset, params,
+                               contact_radius, stiffness, mu, v_reg, cap, out9)
+    f_out[i, 0] = out9[0]
+    f_out[i, 1] = out9[1]
+    f_out[i, 2] = out9[2]
+    diss_out[i] = out9[7]
+    flag_out[i] = flag
+
+
 def family():
     """All single-source functions the loops need, callees before callers."""
+    from bonesph.sph import contact as ct
+    from bonesph.sph import indenters as ind
     from bonesph.sph import kernels as k
     from bonesph.sph import pair_physics as pp
 
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, cell_coords, count_body, fill_body, correction_body, velocity_gradient_body,
-            forces_body, artificial_stress_body, xsph_body]
+            forces_body, artificial_stress_body, xsph_body,
+            ("revolved_sdf_point", ind._revolved_sdf_point_src), ("contact_force_point", ct._contact_force_point_src),
+            contact_body]
 
-
-FAMILY = family

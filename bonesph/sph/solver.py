@@ -246,18 +246,47 @@ class _Work:
         st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
         lo = m.loading
         if lo.indenter is not None:
-            from bonesph.sph.contact import contact_forces
+            self._contact(st, dt)
+        if s.damping_per_s > 0:
+            st.acc -= s.damping_per_s * st.v
 
-            v_ind = np.array([0.0, 0.0, st.indenter_speed])
-            res = contact_forces(st.x, st.v, lo.indenter, st.indenter_offset_mm, v_ind,
+    def _contact(self, st: State, dt: float) -> None:
+        """Contact forces of the indenter; compiled loop for revolved indenters (the same
+        contact_body as the GPU), the vectorised NumPy law for any other SDF."""
+        from bonesph.sph.contact import DEFAULT_V_REG_FRACTION, contact_forces
+
+        m = self.m
+        lo = m.loading
+        v_reg = DEFAULT_V_REG_FRACTION * abs(st.indenter_speed)
+        if hasattr(lo.indenter, "pack"):
+            n = m.n
+            f = np.empty((n, 3))
+            diss = np.empty(n)
+            flag = np.empty(n, np.int64)
+            self.k.contact(st.x, st.v, st.acc, m.mass, dt, st.indenter_speed, st.indenter_offset_mm,
+                           self._packed_indenter(), lo.contact_radius_mm, lo.contact_stiffness_n_per_mm,
+                           lo.friction_coefficient, v_reg, f, diss, flag)
+            total = f.sum(axis=0, dtype=np.float64)
+            st.f_contact = f
+            st.indenter_force_n = float(total @ np.asarray(lo.indenter.axis))
+            st.n_contact = int(flag.sum())
+            st.energy["friction_dissipation"] += float(diss.sum(dtype=np.float64)) * dt
+        else:
+            res = contact_forces(st.x, st.v, lo.indenter, st.indenter_offset_mm,
+                                 np.array([0.0, 0.0, st.indenter_speed]),
                                  contact_radius_mm=lo.contact_radius_mm,
                                  stiffness_n_per_mm=lo.contact_stiffness_n_per_mm,
-                                 friction_coefficient=lo.friction_coefficient, masses=m.mass,
+                                 friction_coefficient=lo.friction_coefficient, v_reg=v_reg, masses=m.mass,
                                  dt=dt if dt > 0 else None, accelerations=st.acc)
             st.f_contact = res.forces
             st.indenter_force_n = res.axial_force_n
             st.n_contact = res.n_contact
             st.energy["friction_dissipation"] += res.friction_dissipation * dt
-            st.acc += (res.forces / m.mass[:, None]).astype(st.acc.dtype)
-        if s.damping_per_s > 0:
-            st.acc -= s.damping_per_s * st.v
+        st.acc += (st.f_contact / m.mass[:, None]).astype(st.acc.dtype)
+
+    def _packed_indenter(self) -> np.ndarray:
+        p = getattr(self.m, "_packed_cache", None)
+        if p is None:
+            p = np.ascontiguousarray(self.m.loading.indenter.pack(), dtype=np.float64)
+            object.__setattr__(self.m, "_packed_cache", p)
+        return p

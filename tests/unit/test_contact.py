@@ -212,7 +212,7 @@ def test_compiled_contact_point_equals_numpy(case):
     for i in range(pos.shape[0]):
         flag = contact_force_point(
             pos[i, 0], pos[i, 1], pos[i, 2], vel[i, 0], vel[i, 1], vel[i, 2],
-            v_ind[0], v_ind[1], v_ind[2], offset, params, RC, K, MU, v_reg, out,
+            v_ind[0], v_ind[1], v_ind[2], offset, params, RC, K, MU, v_reg, 0.0, out,
         )
         f[i] = out[:3]
         n_in += flag
@@ -255,7 +255,7 @@ def _kernel_source(cfp):
         if i < pos.shape[0]:
             out = cuda.local.array(9, float64)
             cfp(pos[i, 0], pos[i, 1], pos[i, 2], vel[i, 0], vel[i, 1], vel[i, 2],
-                v_ind[0], v_ind[1], v_ind[2], offset, params, 0.05, 250.0, 0.3, 0.05, out)
+                v_ind[0], v_ind[1], v_ind[2], offset, params, 0.05, 250.0, 0.3, 0.05, 0.0, out)
             for k in range(3):
                 forces[i, k] = out[k]
 

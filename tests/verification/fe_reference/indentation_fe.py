@@ -130,6 +130,8 @@ class MeshSpec:
     r2: float = 3.0
     rc: float = 1.6
     a: float = PUNCH_RADIUS
+    half_width: float = LX - XC  # the quarter block is [XC, XC + half_width]^2 x [0, depth]
+    depth: float = LZ
 
     def refined(self, n: float) -> "MeshSpec":
         """The member n of the mesh family: all sizes / n, all cell counts * n."""
@@ -184,7 +186,7 @@ def build_mesh(spec: MeshSpec) -> MeshHex2:
     if not np.any(np.isclose(rb, spec.a)):  # snap the nearest circle onto the punch edge
         rb[np.argmin(np.abs(rb - spec.a))] = spec.a
     rho_sq = spec.s / np.maximum(cs, sn)
-    rho_out = (LX - XC) / np.maximum(cs, sn)
+    rho_out = spec.half_width / np.maximum(cs, sn)
     rings = [((1 - w) * rho_sq + w * spec.r1, w == 1.0)
              for w in np.arange(1, spec.ka + 1) / spec.ka]
     rings += [(np.full(nth + 1, r), True) for r in rb[1:]]
@@ -200,7 +202,7 @@ def build_mesh(spec: MeshSpec) -> MeshHex2:
     q = np.array(quads).T
     polar = np.array(polar)
 
-    zl = _graded_nodes(lambda z: spec.he + spec.c * z, 0.0, LZ)
+    zl = _graded_nodes(lambda z: spec.he + spec.c * z, 0.0, spec.depth)
     nz, n2 = len(zl), p2.shape[1]
     p = np.vstack([np.tile(p2, (1, nz)), np.repeat(zl, n2)[None, :]])
     corner = {(0, 0): q[0], (1, 0): q[1], (1, 1): q[2], (0, 1): q[3]}
@@ -344,7 +346,7 @@ class Problem:
         self.K, X = assemble_elasticity(self.mesh)
         self.X = X
         tol = 1e-9
-        bottom = np.flatnonzero(np.abs(X[2] - LZ) < tol)
+        bottom = np.flatnonzero(np.abs(X[2] - spec.depth) < tol)
         symx = np.flatnonzero(np.abs(X[0] - XC) < tol)
         symy = np.flatnonzero(np.abs(X[1] - YC) < tol)
         self.fixed = np.unique(np.concatenate(
