@@ -38,7 +38,7 @@ def initial_state(model: Model) -> State:
     st = State(x=model.x0.astype(dt_type).copy(), v=np.zeros((n, 3), dt_type), rho=model.rho0.astype(dt_type).copy(),
                sig=np.zeros((n, 3, 3), dt_type), mat=np.zeros((n, model.n_state), dt_type),
                acc=np.zeros((n, 3), dt_type), f_contact=np.zeros((n, 3)))
-    _Work(model).forces(st, _neighbours(model, st))
+    _Work(model).forces(st, _neighbours(model, st), 0.0)
     return st
 
 
@@ -78,7 +78,7 @@ def step(model: Model, state: State, dt: float | None = None) -> State:
     w.kick_drift(state, dt)
     nl = _neighbours(model, state)
     w.update_stress(state, nl, dt)
-    w.forces(state, nl)
+    w.forces(state, nl, dt)
     state.t += dt
     state.step += 1
     state.dt = dt
@@ -221,7 +221,8 @@ class _Work:
         st.energy["internal"] += 0.5 * (p0 + p1) * dt
         st.energy["plastic_dissipation"] += float(np.sum(vol * diss, dtype=np.float64))
 
-    def forces(self, st: State, nl) -> None:
+    def forces(self, st: State, nl, dt: float) -> None:
+        """a^(n+1) at x^(n+1); the stabilisation and friction powers are booked over dt."""
         m = self.m
         s = m.settings
         n = m.n
@@ -241,7 +242,6 @@ class _Work:
         self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
                       s.kernel_correction, s.av_alpha, s.av_beta,
                       int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0, m.w_dp, st.acc, pav, pas)
-        dt = st.dt if st.dt > 0 else 0.0
         st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt
         st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
         lo = m.loading

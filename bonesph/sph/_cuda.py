@@ -1,0 +1,216 @@
+"""CUDA launch kernels: thread-indexed wrappers around the same single-source bodies the
+CPU loops use (:mod:`bonesph.sph.particle_loops`, each material's
+``stress_update_point``), compiled by :func:`bonesph.sph.backend.compile_family` with
+target 'cuda'. Imported only by :mod:`bonesph.sph.gpu`.
+
+Under ``NUMBA_ENABLE_CUDASIM=1`` these run in Numba's CUDA simulator (tests on machines
+without a GPU).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import cuda, float64
+
+from bonesph.sph import particle_loops as _pl
+from bonesph.sph.backend import compile_family
+
+_F = compile_family(_pl.family(), target="cuda")
+count_body = _F.count_body
+fill_body = _F.fill_body
+correction_body = _F.correction_body
+velocity_gradient_body = _F.velocity_gradient_body
+forces_body = _F.forces_body
+artificial_stress_body = _F.artificial_stress_body
+contact_body = _F.contact_body
+
+THREADS = 128
+
+
+def blocks(n: int) -> int:
+    """Grid size for n threads."""
+    return max(1, (n + THREADS - 1) // THREADS)
+
+
+@cuda.jit
+def k_cell_ids(x, lo, cell_size, ncell, cid, counts):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        cx = min(int((x[i, 0] - lo[0]) / cell_size[0]), ncell[0] - 1)
+        cy = min(int((x[i, 1] - lo[1]) / cell_size[1]), ncell[1] - 1)
+        cz = min(int((x[i, 2] - lo[2]) / cell_size[2]), ncell[2] - 1)
+        c = (cz * ncell[1] + cy) * ncell[0] + cx
+        cid[i] = c
+        cuda.atomic.add(counts, c + 1, 1)
+
+
+@cuda.jit
+def k_place(cid, cursor, order):
+    i = cuda.grid(1)
+    if i < cid.shape[0]:
+        p = cuda.atomic.add(cursor, cid[i], 1)
+        order[p] = i
+
+
+@cuda.jit
+def k_count(x, lo, cell_size, ncell, order, cell_start, r2max, counts):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        counts[i] = count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max)
+
+
+@cuda.jit
+def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw)
+
+
+@cuda.jit
+def k_correction(x, m, rho, start, jlist, gw, det_min, C, active):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        Mt = cuda.local.array((3, 3), float64)
+        out = cuda.local.array((3, 3), float64)
+        S = cuda.local.array((3, 3), float64)
+        Q = cuda.local.array((3, 3), float64)
+        correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q)
+
+
+@cuda.jit
+def k_velocity_gradient(v, m, rho, start, jlist, gw, C, use_correction, L):
+    i = cuda.grid(1)
+    if i < v.shape[0]:
+        velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
+
+
+@cuda.jit
+def k_forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
+             w_dp, acc, power_av, power_as):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha,
+                    av_beta, as_n, w_dp, acc, power_av, power_as)
+
+
+@cuda.jit
+def k_artificial_stress(sig, rho, eps, R):
+    i = cuda.grid(1)
+    if i < sig.shape[0]:
+        s = cuda.local.array((3, 3), float64)
+        out = cuda.local.array((3, 3), float64)
+        Q = cuda.local.array((3, 3), float64)
+        artificial_stress_body(i, sig, rho, eps, R, s, out, Q)
+
+
+@cuda.jit
+def k_contact(x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out, diss_out,
+              flag_out):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        out9 = cuda.local.array(9, float64)
+        contact_body(i, x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out,
+                     diss_out, flag_out, out9)
+
+
+@cuda.jit
+def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+    """Kick with the kinematic constraints; per-particle energy parts:
+    e_parts[i] = (contact work rate, damping dissipation rate, kinetic, indenter work rate,
+    prescribed work rate) with the mean velocity of the step."""
+    i = cuda.grid(1)
+    if i < v.shape[0]:
+        for a in range(3):
+            vo = v[i, a]
+            vn = vo + dt * acc[i, a]
+            fr = 0.0
+            if fixed[i] != 0 or roller[i, a] != 0:
+                vn = 0.0
+            if pres_flag[i] != 0:
+                fr = mass[i] * (pres_v[i, a] - vn) / dt
+                vn = pres_v[i, a]
+            vbar = 0.5 * (vo + vn)
+            v[i, a] = vn
+            f_pres[i, a] = fr
+            if a == 0:
+                e_parts[i, 0] = f_contact[i, a] * vbar
+                e_parts[i, 1] = damping * mass[i] * vo * vbar
+                e_parts[i, 2] = 0.5 * mass[i] * vn * vn
+                e_parts[i, 4] = fr * vbar
+            else:
+                e_parts[i, 0] += f_contact[i, a] * vbar
+                e_parts[i, 1] += damping * mass[i] * vo * vbar
+                e_parts[i, 2] += 0.5 * mass[i] * vn * vn
+                e_parts[i, 4] += fr * vbar
+        e_parts[i, 3] = f_contact[i, 2] * ivz
+
+
+@cuda.jit
+def k_drift(x, v, dt):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        for a in range(3):
+            x[i, a] += dt * v[i, a]
+
+
+@cuda.jit
+def k_split_l(L, D, W, sig, m, rho, dt, p0):
+    """D = sym L, W = skew L; p0[i] = V_i sigma_i : D_i; rho <- rho exp(-tr D dt)."""
+    i = cuda.grid(1)
+    if i < L.shape[0]:
+        s = 0.0
+        for a in range(3):
+            for b in range(3):
+                d = 0.5 * (L[i, a, b] + L[i, b, a])
+                D[i, a, b] = d
+                W[i, a, b] = 0.5 * (L[i, a, b] - L[i, b, a])
+                s += sig[i, a, b] * d
+        p0[i] = m[i] / rho[i] * s
+        rho[i] = rho[i] * math.exp(-(D[i, 0, 0] + D[i, 1, 1] + D[i, 2, 2]) * dt)
+
+
+@cuda.jit
+def k_stress_power(sig, D, m, rho, diss, p1, pd):
+    i = cuda.grid(1)
+    if i < sig.shape[0]:
+        s = 0.0
+        for a in range(3):
+            for b in range(3):
+                s += sig[i, a, b] * D[i, a, b]
+        vol = m[i] / rho[i]
+        p1[i] = vol * s
+        pd[i] = vol * diss[i]
+
+
+@cuda.jit
+def k_add_contact_damping(acc, f, mass, v, damping):
+    i = cuda.grid(1)
+    if i < acc.shape[0]:
+        for a in range(3):
+            acc[i, a] += f[i, a] / mass[i] - damping * v[i, a]
+
+
+_MATERIAL_KERNELS: dict = {}
+
+
+def _material_kernel_src(sig, D, W, dt, state, p, idx, diss):
+    # ``point`` is bound per material module by material_kernel
+    j = cuda.grid(1)
+    if j < idx.shape[0]:
+        i = idx[j]
+        diss[i] = point(sig[i], D[i], W[i], dt, state[i], p)  # noqa: F821
+
+
+def material_kernel(module):
+    """The CUDA kernel applying ``module.stress_update_point`` to an index set (built
+    once per material module and cached)."""
+    import types
+
+    key = module.__name__
+    if key not in _MATERIAL_KERNELS:
+        point = cuda.jit(device=True)(module.stress_update_point)
+        g = dict(_material_kernel_src.__globals__, point=point)
+        fn = types.FunctionType(_material_kernel_src.__code__, g, "material_kernel_" + key.rsplit(".", 1)[-1])
+        _MATERIAL_KERNELS[key] = cuda.jit(fn)
+    return _MATERIAL_KERNELS[key]

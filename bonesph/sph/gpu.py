@@ -1,0 +1,218 @@
+"""The solver step on a CUDA device: the same sequence and the same physics functions as
+:func:`bonesph.sph.solver.step`, with the state held in device memory.
+
+Supported on the GPU: every material module, fixed / roller / prescribed-velocity sets,
+revolved indenters (flat, cone, any revolved profile), viscosity, artificial stress,
+damping, the kernel correction. Not (yet): XSPH and general SDF indenters (they raise).
+Neighbour search: cell ids, counting and placement on the device; the two prefix sums
+(cells, then neighbour counts) on the host.
+
+    gs = GpuSolver(model, state)     # uploads
+    for _ in range(n): gs.step()
+    gs.download(state)               # back into the host State
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bonesph.sph.model import Model, State
+from bonesph.sph.solver import SolverError
+
+__all__ = ["GpuSolver"]
+
+
+class GpuSolver:
+    """Advance a :class:`State` on the GPU.
+
+    Args:
+        model: the frozen model (copied to the device once).
+        state: the initial state (accelerations already computed, as from
+            :func:`bonesph.sph.solver.initial_state`).
+    """
+
+    def __init__(self, model: Model, state: State) -> None:
+        from numba import cuda
+
+        from bonesph.sph import _cuda
+
+        s = model.settings
+        if s.xsph_eps > 0:
+            raise SolverError("XSPH is not implemented on the GPU yet; set xsph_eps = 0 or run on the CPU")
+        ind = model.loading.indenter
+        if ind is not None and not hasattr(ind, "pack"):
+            raise SolverError("general SDF indenters run on the CPU only; use a revolved indenter on the GPU")
+        self.cuda = cuda
+        self.k = _cuda
+        self.m = model
+        n = model.n
+        self.n = n
+        d = cuda.to_device
+        self.mass = d(model.mass)
+        self.c_sound = d(model.c_sound)
+        lo = model.loading
+        fixed = np.zeros(n, np.int8)
+        fixed[lo.fixed] = 1
+        roller = np.zeros((n, 3), np.int8)
+        if lo.roller.size:
+            roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
+        pres = np.zeros(n, np.int8)
+        pres_v = np.zeros((n, 3))
+        if lo.prescribed.size:
+            pres[lo.prescribed] = 1
+            pres_v[lo.prescribed] = lo.prescribed_velocity
+        self.fixed, self.roller, self.pres, self.pres_v = d(fixed), d(roller), d(pres), d(pres_v)
+        self.mats = [(b.module, d(np.ascontiguousarray(b.packed)), d(b.idx)) for b in model.materials]
+        self.params = d(np.ascontiguousarray(ind.pack(), dtype=np.float64)) if ind is not None else None
+        self.host = state
+        self.x = d(state.x)
+        self.v = d(state.v)
+        self.rho = d(state.rho)
+        self.sig = d(state.sig)
+        self.mat = d(state.mat)
+        self.acc = d(state.acc)
+        self.f_contact = d(np.ascontiguousarray(state.f_contact, dtype=np.float64))
+        z3 = lambda: cuda.device_array((n, 3, 3))  # noqa: E731
+        self.L, self.D, self.W, self.C, self.R = z3(), z3(), z3(), z3(), cuda.to_device(np.zeros((n, 3, 3)))
+        self.active = cuda.device_array(n)
+        self.e_parts = cuda.device_array((n, 5))
+        self.f_pres = cuda.device_array((n, 3))
+        self.p0, self.p1, self.pd = cuda.device_array(n), cuda.device_array(n), cuda.device_array(n)
+        self.diss = cuda.to_device(np.zeros(n))
+        self.pav, self.pas = cuda.device_array(n), cuda.device_array(n)
+        self.fdiss = cuda.device_array(n)
+        self.flag = cuda.device_array(n, np.int64)
+
+    # ------------------------------------------------------------------ neighbours
+    def _neighbours(self):
+        cuda, k, n = self.cuda, self.k, self.n
+        h = self.m.h
+        radius = 2.0 * h
+        x = self.x.copy_to_host()
+        lo = x.min(axis=0) - 1e-9
+        ncell = np.maximum(((x.max(axis=0) - lo) / radius).astype(np.int64) + 1, 1)
+        cell_size = np.maximum((x.max(axis=0) - lo) / ncell + 1e-12, radius)
+        nc = int(np.prod(ncell))
+        d_lo, d_cs, d_nc = cuda.to_device(lo), cuda.to_device(cell_size), cuda.to_device(ncell)
+        cid = cuda.device_array(n, np.int64)
+        counts = cuda.to_device(np.zeros(nc + 1, np.int64))
+        bl = k.blocks(n)
+        k.k_cell_ids[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, cid, counts)
+        cell_start_h = np.cumsum(counts.copy_to_host())
+        cell_start = cuda.to_device(cell_start_h)
+        cursor = cuda.to_device(cell_start_h[:-1].copy())
+        order = cuda.device_array(n, np.int64)
+        k.k_place[bl, k.THREADS](cid, cursor, order)
+        nb_counts = cuda.device_array(n, np.int64)
+        k.k_count[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, nb_counts)
+        c = nb_counts.copy_to_host()
+        if c.max(initial=0) > 200:
+            raise SolverError(f"neighbour overflow on the GPU: {int(c.max())} neighbours (limit 200)")
+        start_h = np.zeros(n + 1, np.int64)
+        np.cumsum(c, out=start_h[1:])
+        npairs = int(start_h[-1])
+        start = cuda.to_device(start_h)
+        jlist = cuda.device_array(max(npairs, 1), np.int32)
+        w = cuda.device_array(max(npairs, 1))
+        gw = cuda.device_array((max(npairs, 1), 3))
+        from bonesph.sph.kernels import KERNEL_IDS
+
+        k.k_fill[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, h,
+                                KERNEL_IDS[self.m.settings.kernel], start, jlist, w, gw)
+        return start, jlist, w, gw, npairs
+
+    # ------------------------------------------------------------------ one step
+    def stable_dt(self) -> float:
+        m = self.m
+        v = self.v.copy_to_host()
+        vmax = float(np.sqrt((v**2).sum(axis=1).max())) if self.n else 0.0
+        dt = m.settings.cfl * m.h / (float(m.c_sound.max()) + vmax)
+        kc = m.loading.contact_stiffness_n_per_mm
+        if m.loading.indenter is not None and kc > 0:
+            dt = min(dt, m.settings.cfl * math.sqrt(float(m.mass.min()) / kc))
+        return dt
+
+    def step(self, dt: float | None = None) -> None:
+        """One leapfrog step, as :func:`bonesph.sph.solver.step`."""
+        k, n, m, st = self.k, self.n, self.m, self.host
+        s = m.settings
+        lo = m.loading
+        dt_stable = self.stable_dt()
+        if dt is None:
+            dt = dt_stable
+        elif dt > dt_stable * (1 + 1e-9):
+            raise SolverError(f"time step {dt:.3e} s is above the stable limit {dt_stable:.3e} s")
+        bl = k.blocks(n)
+        # kick (energy of the forces of a^n with the step's mean velocity) and drift
+        k.k_kick[bl, k.THREADS](self.v, self.acc, dt, self.mass, self.fixed, self.roller, self.pres, self.pres_v,
+                                self.f_contact, st.indenter_speed, s.damping_per_s, self.e_parts, self.f_pres)
+        ep = self.e_parts.copy_to_host().sum(axis=0)
+        e = st.energy
+        if lo.indenter is not None:
+            e["contact_work"] += float(ep[0]) * dt
+            e["external_work"] += float(ep[3]) * dt
+        e["damping_dissipation"] += float(ep[1]) * dt
+        e["kinetic"] = float(ep[2])
+        if lo.prescribed.size:
+            e["external_work"] += float(ep[4]) * dt
+            st.prescribed_force_n = self.f_pres.copy_to_host()[lo.prescribed].sum(axis=0)
+        k.k_drift[bl, k.THREADS](self.x, self.v, dt)
+        if lo.indenter is not None:
+            st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
+            st.indenter_offset_mm += dt * st.indenter_speed
+        start, jlist, w, gw, npairs = self._neighbours()
+        self.last_pairs = npairs
+        # velocity gradient, density, stress
+        if s.kernel_correction:
+            k.k_correction[bl, k.THREADS](self.x, self.mass, self.rho, start, jlist, gw, s.correction_det_min,
+                                          self.C, self.active)
+        k.k_velocity_gradient[bl, k.THREADS](self.v, self.mass, self.rho, start, jlist, gw, self.C,
+                                             s.kernel_correction, self.L)
+        k.k_split_l[bl, k.THREADS](self.L, self.D, self.W, self.sig, self.mass, self.rho, dt, self.p0)
+        p0 = float(self.p0.copy_to_host().sum())
+        # p0 used rho^n in the volume, as on the CPU; the density is updated in k_split_l
+        for module, packed, idx in self.mats:
+            mk = k.material_kernel(module)
+            mk[k.blocks(idx.shape[0]), k.THREADS](self.sig, self.D, self.W, dt, self.mat, packed, idx, self.diss)
+        k.k_stress_power[bl, k.THREADS](self.sig, self.D, self.mass, self.rho, self.diss, self.p1, self.pd)
+        e["internal"] += 0.5 * (p0 + float(self.p1.copy_to_host().sum())) * dt
+        e["plastic_dissipation"] += float(self.pd.copy_to_host().sum())
+        # forces
+        if s.artificial_stress_eps > 0:
+            k.k_artificial_stress[bl, k.THREADS](self.sig, self.rho, s.artificial_stress_eps, self.R)
+        as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
+        k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.sig, self.R, start,
+                                  jlist, w, gw, self.C, s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp,
+                                  self.acc, self.pav, self.pas)
+        e["viscous_dissipation"] += float(self.pav.copy_to_host().sum()) * dt
+        e["artificial_stress_work"] += float(self.pas.copy_to_host().sum()) * dt
+        if lo.indenter is not None:
+            from bonesph.sph.contact import DEFAULT_V_REG_FRACTION
+
+            k.k_contact[bl, k.THREADS](self.x, self.v, self.acc, self.mass, dt, st.indenter_speed,
+                                       st.indenter_offset_mm, self.params, lo.contact_radius_mm,
+                                       lo.contact_stiffness_n_per_mm, lo.friction_coefficient,
+                                       DEFAULT_V_REG_FRACTION * abs(st.indenter_speed), self.f_contact, self.fdiss,
+                                       self.flag)
+            f = self.f_contact.copy_to_host()
+            st.indenter_force_n = float(f.sum(axis=0) @ np.asarray(lo.indenter.axis))
+            st.n_contact = int(self.flag.copy_to_host().sum())
+            e["friction_dissipation"] += float(self.fdiss.copy_to_host().sum()) * dt
+        k.k_add_contact_damping[bl, k.THREADS](self.acc, self.f_contact, self.mass, self.v, s.damping_per_s)
+        st.t += dt
+        st.step += 1
+        st.dt = dt
+
+    def download(self, state: State | None = None) -> State:
+        """Copy the device state into ``state`` (default: the one given at construction)."""
+        st = state or self.host
+        st.x[:] = self.x.copy_to_host()
+        st.v[:] = self.v.copy_to_host()
+        st.rho[:] = self.rho.copy_to_host()
+        st.sig[:] = self.sig.copy_to_host()
+        st.mat[:] = self.mat.copy_to_host()
+        st.acc[:] = self.acc.copy_to_host()
+        st.f_contact = self.f_contact.copy_to_host()
+        return st

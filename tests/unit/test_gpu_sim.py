@@ -1,0 +1,57 @@
+"""The CUDA path against the CPU path, in Numba's CUDA simulator (no GPU needed).
+
+Reference: the CPU solver (same single-source physics). Both run in float64; the
+neighbour lists hold the same pairs, so the states agree to round-off (1e-9 relative).
+The simulator needs NUMBA_ENABLE_CUDASIM=1 before numba is imported: a subprocess.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+SCRIPT = textwrap.dedent('''
+    import numpy as np
+    from bonesph.sph.indenters import Indenter
+    from bonesph.sph.materials import softened_von_mises as svm
+    from bonesph.sph.model import Loading
+    from bonesph.sph.solver import initial_state, step
+    from bonesph.sph.gpu import GpuSolver
+    from bonesph.verification.setups import lattice, quasi_static_settings, single_material_model
+
+    par = svm.SoftenedVonMisesParams()
+    dx = 0.1
+    x = lattice(5, 5, 4, dx)
+    bottom = np.flatnonzero(x[:, 2] > 3 * dx)
+    punch = Indenter.flat(diameter_mm=0.3, centre_xy=(0.25, 0.25), tip_z=0.0)
+    lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
+                 contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom)
+    model = single_material_model(x, dx, svm, par, loading=lo,
+                                  settings=quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5))
+    cpu = initial_state(model)
+    gst = initial_state(model)
+    gs = GpuSolver(model, gst)
+    for _ in range(12):
+        step(model, cpu)
+        gs.step()
+    g = gs.download()
+    def rel(a, b):
+        return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+    print("x", rel(g.x, cpu.x)); print("v", rel(g.v, cpu.v)); print("sig", rel(g.sig, cpu.sig))
+    print("force", abs(gst.indenter_force_n - cpu.indenter_force_n) / abs(cpu.indenter_force_n))
+    worst = max(rel(g.x, cpu.x), rel(g.v, cpu.v), rel(g.sig, cpu.sig), rel(g.rho, cpu.rho))
+    e = max(abs(gst.energy[k] - cpu.energy[k]) / max(abs(cpu.energy["external_work"]), 1e-300) for k in cpu.energy)
+    print("WORST", worst, e, cpu.n_contact)
+''')
+
+
+def test_cuda_simulator_matches_cpu():
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
+    r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    worst, e, n_contact = r.stdout.split("WORST")[1].split()
+    assert int(n_contact) > 0, "the punch must touch the block for the contact kernel to be checked"
+    assert float(worst) < 1e-9, r.stdout
+    assert float(e) < 1e-9, r.stdout
