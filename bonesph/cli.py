@@ -236,10 +236,13 @@ def verify_cmd(
     case: Optional[list[str]] = typer.Option(None, "--case", help="Run only this case (repeatable): kernel, "
                                              "p_wave, uniaxial_strain_plastic, softened_law, friction, flat_punch, "
                                              "cone, energy_balance, oscillating_plate."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda (the same physics functions on the GPU)."),
 ) -> None:
     """Check the solver against analytic solutions, conservation laws and an FE reference."""
+    from bonesph.sph.solver import set_device
     from bonesph.verification.framework import format_table, run_cases
 
+    set_device(device)
     def say(name):
         typer.echo(f"[bonesph] verify: {name}", err=True)
 

@@ -27,6 +27,9 @@ contact_body = _F.contact_body
 
 THREADS = 128
 
+#: Device-side sum of a 1-D array (one scalar comes back to the host).
+device_sum = cuda.reduce(lambda a, b: a + b)
+
 
 def blocks(n: int) -> int:
     """Grid size for n threads."""
@@ -117,8 +120,9 @@ def k_contact(x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffnes
 @cuda.jit
 def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
     """Kick with the kinematic constraints; per-particle energy parts:
-    e_parts[i] = (contact work rate, damping dissipation rate, kinetic, indenter work rate,
-    prescribed work rate) with the mean velocity of the step."""
+    e_parts[:, i] = (contact work rate, damping dissipation rate, kinetic, indenter work
+    rate, prescribed work rate) with the mean velocity of the step (rows contiguous, for
+    the device reductions)."""
     i = cuda.grid(1)
     if i < v.shape[0]:
         for a in range(3):
@@ -134,16 +138,16 @@ def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, d
             v[i, a] = vn
             f_pres[i, a] = fr
             if a == 0:
-                e_parts[i, 0] = f_contact[i, a] * vbar
-                e_parts[i, 1] = damping * mass[i] * vo * vbar
-                e_parts[i, 2] = 0.5 * mass[i] * vn * vn
-                e_parts[i, 4] = fr * vbar
+                e_parts[0, i] = f_contact[i, a] * vbar
+                e_parts[1, i] = damping * mass[i] * vo * vbar
+                e_parts[2, i] = 0.5 * mass[i] * vn * vn
+                e_parts[4, i] = fr * vbar
             else:
-                e_parts[i, 0] += f_contact[i, a] * vbar
-                e_parts[i, 1] += damping * mass[i] * vo * vbar
-                e_parts[i, 2] += 0.5 * mass[i] * vn * vn
-                e_parts[i, 4] += fr * vbar
-        e_parts[i, 3] = f_contact[i, 2] * ivz
+                e_parts[0, i] += f_contact[i, a] * vbar
+                e_parts[1, i] += damping * mass[i] * vo * vbar
+                e_parts[2, i] += 0.5 * mass[i] * vn * vn
+                e_parts[4, i] += fr * vbar
+        e_parts[3, i] = f_contact[i, 2] * ivz
 
 
 @cuda.jit

@@ -77,7 +77,7 @@ class GpuSolver:
         z3 = lambda: cuda.device_array((n, 3, 3))  # noqa: E731
         self.L, self.D, self.W, self.C, self.R = z3(), z3(), z3(), z3(), cuda.to_device(np.zeros((n, 3, 3)))
         self.active = cuda.device_array(n)
-        self.e_parts = cuda.device_array((n, 5))
+        self.e_parts = cuda.device_array((5, n))
         self.f_pres = cuda.device_array((n, 3))
         self.p0, self.p1, self.pd = cuda.device_array(n), cuda.device_array(n), cuda.device_array(n)
         self.diss = cuda.to_device(np.zeros(n))
@@ -148,7 +148,7 @@ class GpuSolver:
         # kick (energy of the forces of a^n with the step's mean velocity) and drift
         k.k_kick[bl, k.THREADS](self.v, self.acc, dt, self.mass, self.fixed, self.roller, self.pres, self.pres_v,
                                 self.f_contact, st.indenter_speed, s.damping_per_s, self.e_parts, self.f_pres)
-        ep = self.e_parts.copy_to_host().sum(axis=0)
+        ep = [float(k.device_sum(self.e_parts[r])) for r in range(5)]
         e = st.energy
         if lo.indenter is not None:
             e["contact_work"] += float(ep[0]) * dt
@@ -171,14 +171,14 @@ class GpuSolver:
         k.k_velocity_gradient[bl, k.THREADS](self.v, self.mass, self.rho, start, jlist, gw, self.C,
                                              s.kernel_correction, self.L)
         k.k_split_l[bl, k.THREADS](self.L, self.D, self.W, self.sig, self.mass, self.rho, dt, self.p0)
-        p0 = float(self.p0.copy_to_host().sum())
+        p0 = float(k.device_sum(self.p0))
         # p0 used rho^n in the volume, as on the CPU; the density is updated in k_split_l
         for module, packed, idx in self.mats:
             mk = k.material_kernel(module)
             mk[k.blocks(idx.shape[0]), k.THREADS](self.sig, self.D, self.W, dt, self.mat, packed, idx, self.diss)
         k.k_stress_power[bl, k.THREADS](self.sig, self.D, self.mass, self.rho, self.diss, self.p1, self.pd)
-        e["internal"] += 0.5 * (p0 + float(self.p1.copy_to_host().sum())) * dt
-        e["plastic_dissipation"] += float(self.pd.copy_to_host().sum())
+        e["internal"] += 0.5 * (p0 + float(k.device_sum(self.p1))) * dt
+        e["plastic_dissipation"] += float(k.device_sum(self.pd))
         # forces
         if s.artificial_stress_eps > 0:
             k.k_artificial_stress[bl, k.THREADS](self.sig, self.rho, s.artificial_stress_eps, self.R)
@@ -186,8 +186,8 @@ class GpuSolver:
         k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.sig, self.R, start,
                                   jlist, w, gw, self.C, s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp,
                                   self.acc, self.pav, self.pas)
-        e["viscous_dissipation"] += float(self.pav.copy_to_host().sum()) * dt
-        e["artificial_stress_work"] += float(self.pas.copy_to_host().sum()) * dt
+        e["viscous_dissipation"] += float(k.device_sum(self.pav)) * dt
+        e["artificial_stress_work"] += float(k.device_sum(self.pas)) * dt
         if lo.indenter is not None:
             from bonesph.sph.contact import DEFAULT_V_REG_FRACTION
 
@@ -199,7 +199,7 @@ class GpuSolver:
             f = self.f_contact.copy_to_host()
             st.indenter_force_n = float(f.sum(axis=0) @ np.asarray(lo.indenter.axis))
             st.n_contact = int(self.flag.copy_to_host().sum())
-            e["friction_dissipation"] += float(self.fdiss.copy_to_host().sum()) * dt
+            e["friction_dissipation"] += float(k.device_sum(self.fdiss)) * dt
         k.k_add_contact_damping[bl, k.THREADS](self.acc, self.f_contact, self.mass, self.v, s.damping_per_s)
         st.t += dt
         st.step += 1

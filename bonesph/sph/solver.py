@@ -24,7 +24,34 @@ import numpy as np
 
 from bonesph.sph.model import ENERGY_TERMS, Model, State
 
-__all__ = ["SolverError", "initial_state", "stable_time_step", "step", "energy_balance", "run_steps"]
+__all__ = ["SolverError", "initial_state", "stable_time_step", "step", "energy_balance", "run_steps", "set_device",
+           "get_device"]
+
+_DEVICE = {"name": "cpu", "solvers": {}}
+
+
+def set_device(name: str) -> None:
+    """Run :func:`step` on 'cpu' (default) or 'cuda'. On 'cuda' each step runs on the GPU
+    (bonesph.sph.gpu.GpuSolver, one per model and state) and the state is copied back
+    after every step, so callers can keep reading it; long runs should drive a GpuSolver
+    directly and download only at output intervals."""
+    from bonesph.errors import InputError
+
+    if name not in ("cpu", "cuda"):
+        raise InputError(f"device {name!r} is unknown", "choose --device cpu or --device cuda")
+    if name == "cuda":
+        from bonesph.sph.backend import cuda_available
+
+        if not cuda_available():
+            raise InputError("no CUDA device is visible to Numba", "run with --device cpu, or on a machine "
+                             "with an NVIDIA GPU and numba-cuda installed")
+    _DEVICE["name"] = name
+    _DEVICE["solvers"] = {}
+
+
+def get_device() -> str:
+    """The device :func:`step` runs on."""
+    return _DEVICE["name"]
 
 
 class SolverError(RuntimeError):
@@ -68,6 +95,8 @@ def step(model: Model, state: State, dt: float | None = None) -> State:
     Raises:
         SolverError: unstable step, NaN, particles leaving the domain.
     """
+    if _DEVICE["name"] == "cuda":
+        return _step_cuda(model, state, dt)
     dt_stable = stable_time_step(model, state)
     if dt is None:
         dt = dt_stable
@@ -82,6 +111,19 @@ def step(model: Model, state: State, dt: float | None = None) -> State:
     state.t += dt
     state.step += 1
     state.dt = dt
+    return state
+
+
+def _step_cuda(model: Model, state: State, dt: float | None) -> State:
+    from bonesph.sph.gpu import GpuSolver
+
+    key = (id(model), id(state))
+    gs = _DEVICE["solvers"].get(key)
+    if gs is None:
+        _DEVICE["solvers"] = {key: GpuSolver(model, state)}  # one live solver at a time
+        gs = _DEVICE["solvers"][key]
+    gs.step(dt)
+    gs.download(state)
     return state
 
 

@@ -1,0 +1,129 @@
+"""Solver throughput on a bone-like specimen: particle-steps/s, pair interactions/s, the
+neighbour-search share, memory per particle, and the projected wall time of a study-size
+indentation.
+
+The specimen: particles on the 0.1386 mm lattice where a smoothed Gaussian random field
+is near zero (|f| below its 25 % quantile: BV/TV 25 %, struts and plates one to a few
+particles thick), elastoplastic (softened von Mises), with a random velocity field so
+every loop does its full work. "Pair interactions" counts the directed pairs within the
+kernel support per step (each is evaluated in both pair passes), as in ../shared/BACKEND.md.
+
+    python benchmarks/throughput.py [--sizes 10000 100000 300000] [--steps 10] [--device cpu|cuda]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+
+import numpy as np
+
+
+def bone_like(n_target: int, seed: int = 0, dx: float = 0.1386) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter
+
+    side = int(round((n_target / 0.25) ** (1 / 3)))
+    rng = np.random.default_rng(seed)
+    f = gaussian_filter(rng.standard_normal((side, side, side)).astype(np.float32), 2.0, mode="wrap")
+    keep = np.abs(f) < np.quantile(np.abs(f), 0.25)
+    return (np.argwhere(keep) + 0.5) * dx
+
+
+def measure(n_target: int, steps: int, device: str) -> dict:
+    from bonesph.sph.materials import softened_von_mises as svm
+    from bonesph.sph.model import build_model
+    from bonesph.sph.settings import SolverSettings
+    from bonesph.sph.solver import _neighbours, initial_state, step
+
+    dx = 0.1386
+    x = bone_like(n_target, dx=dx)
+    n = len(x)
+    par = svm.SoftenedVonMisesParams()
+    model = build_model(x, spacing_mm=dx, materials=[("bone", svm, par, np.arange(n))], settings=SolverSettings())
+    st = initial_state(model)
+    rng = np.random.default_rng(1)
+    st.v[:] = rng.standard_normal((n, 3)) * 50.0
+    if device == "cuda":
+        from numba import cuda
+
+        from bonesph.sph.gpu import GpuSolver
+
+        gs = GpuSolver(model, st)
+        for _ in range(3):
+            gs.step()
+        cuda.synchronize()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            gs.step()
+        cuda.synchronize()
+        t_step = (time.perf_counter() - t0) / steps
+        t0 = time.perf_counter()
+        for _ in range(3):
+            gs._neighbours()
+        cuda.synchronize()
+        t_nb = (time.perf_counter() - t0) / 3
+        pairs = gs.last_pairs
+    else:
+        for _ in range(3):  # compile and warm up
+            step(model, st)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step(model, st)
+        t_step = (time.perf_counter() - t0) / steps
+        t0 = time.perf_counter()
+        reps = 3
+        for _ in range(reps):
+            nl = _neighbours(model, st)
+        t_nb = (time.perf_counter() - t0) / reps
+        pairs = nl.pair_count
+    return {"particles": n, "pairs_per_particle": round(pairs / n, 1), "ms_per_step": round(1e3 * t_step, 1),
+            "particle_steps_per_s": round(n / t_step), "pair_interactions_per_s": round(pairs / t_step),
+            "neighbour_share": round(t_nb / t_step, 3), "dt_s": st.dt}
+
+
+def projection(row: dict, *, n_study: int = 300_000, depth_mm: float = 10.0, speed_fraction: float = 0.01) -> dict:
+    """Steps and wall time of the study-size run, assuming the indenter moves at
+    ``speed_fraction`` of the bone's wave speed (quasi-static: kinetic energy stays a few
+    per cent of internal) with the CFL step of this benchmark's spacing."""
+    from bonesph.sph.materials import softened_von_mises as svm
+
+    c = svm.SoftenedVonMisesParams().wave_speed
+    dt = 0.3 * 1.2 * 0.1386 / c
+    steps = depth_mm / (speed_fraction * c * dt)
+    t_step = row["ms_per_step"] / 1e3 * n_study / row["particles"]
+    return {"study_particles": n_study, "steps": int(steps), "hours": round(steps * t_step / 3600, 2),
+            "indenter_speed_mm_s": round(speed_fraction * c)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 300_000])
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    for n in args.sizes:
+        r = measure(n, args.steps, args.device)
+        r["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+        rows.append(r)
+        if not args.json:
+            print(f"{r['particles']:>8} particles  {r['pairs_per_particle']:5.1f} pairs/p  {r['ms_per_step']:8.1f} ms/step"
+                  f"  {r['particle_steps_per_s']:.3g} p-steps/s  {r['pair_interactions_per_s'] / 1e6:7.2f} Mpairs/s"
+                  f"  neighbours {100 * r['neighbour_share']:.0f} %  peak RSS {r['peak_rss_mb']} MB", flush=True)
+    big = max(rows, key=lambda r: r["particles"])
+    mem = big["peak_rss_mb"] * 1e6 / big["particles"]
+    proj = projection(big)
+    out = {"device": args.device, "rows": rows, "bytes_per_particle_upper_bound": round(mem), "projection": proj}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"memory: <= {mem:.0f} bytes per particle (peak RSS / particles of the largest case)")
+        print(f"study-size run: {proj['study_particles']} particles, {proj['steps']} steps at "
+              f"{proj['indenter_speed_mm_s']} mm/s -> {proj['hours']} h on this machine")
+
+
+if __name__ == "__main__":
+    main()
