@@ -12,6 +12,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 SCRIPT = textwrap.dedent('''
     import numpy as np
     from bonesph.sph.indenters import Indenter
@@ -55,3 +57,17 @@ def test_cuda_simulator_matches_cpu():
     assert int(n_contact) > 0, "the punch must touch the block for the contact kernel to be checked"
     assert float(worst) < 1e-9, r.stdout
     assert float(e) < 1e-9, r.stdout
+
+
+@pytest.mark.gpu
+def test_real_gpu_matches_cpu():
+    """The same comparison on a real CUDA device (run with -m gpu on a GPU machine)."""
+    from bonesph.sph.backend import cuda_available
+
+    if os.environ.get("NUMBA_ENABLE_CUDASIM") == "1" or not cuda_available():
+        pytest.skip("no CUDA device")
+    r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    worst, e, _ = r.stdout.split("WORST")[1].split()
+    # on the device the pair sums run in another order: round-off grows over 12 steps
+    assert float(worst) < 1e-9 and float(e) < 1e-9, r.stdout
