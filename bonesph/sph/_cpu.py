@@ -25,6 +25,7 @@ fill_body = _F.fill_body
 correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
+gradient_body = _F.gradient_body
 artificial_stress_body = _F.artificial_stress_body
 xsph_body = _F.xsph_body
 contact_body = _F.contact_body
@@ -103,6 +104,17 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
     """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij [1/s] of every particle."""
     for i in nb.prange(x.shape[0]):
         velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
+
+
+@_TwoWay
+def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L):
+    """Correction matrices and (corrected) velocity gradients in one pass (gradient_body)."""
+    for i in nb.prange(x.shape[0]):
+        Mt = np.empty((3, 3))
+        out = np.empty((3, 3))
+        S = np.empty((3, 3))
+        Q = np.empty((3, 3))
+        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q)
 
 
 @_TwoWay

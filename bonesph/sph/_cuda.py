@@ -22,6 +22,7 @@ fill_body = _F.fill_body
 correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
+gradient_body = _F.gradient_body
 artificial_stress_body = _F.artificial_stress_body
 contact_body = _F.contact_body
 
@@ -86,6 +87,17 @@ def k_velocity_gradient(v, m, rho, start, jlist, gw, C, use_correction, L):
     i = cuda.grid(1)
     if i < v.shape[0]:
         velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
+
+
+@cuda.jit
+def k_gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        Mt = cuda.local.array((3, 3), float64)
+        out = cuda.local.array((3, 3), float64)
+        S = cuda.local.array((3, 3), float64)
+        Q = cuda.local.array((3, 3), float64)
+        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q)
 
 
 @cuda.jit

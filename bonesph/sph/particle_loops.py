@@ -23,7 +23,7 @@ import math
 from bonesph.sph.kernels import kernel_dwdr, kernel_w
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
-__all__ = ["cell_coords", "count_body", "fill_body", "correction_body", "velocity_gradient_body", "forces_body",
+__all__ = ["cell_coords", "count_body", "fill_body", "correction_body", "velocity_gradient_body", "gradient_body", "forces_body",
            "artificial_stress_body", "xsph_body", "contact_body", "family"]
 
 
@@ -155,6 +155,77 @@ def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
     L[i, 2, 0] = l20
     L[i, 2, 1] = l21
     L[i, 2, 2] = l22
+
+
+def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q):
+    """Correction matrix and corrected velocity gradient of particle i in one neighbour pass.
+
+    C_i depends only on i's own neighbourhood, and the corrected gradient is the raw one
+    times C_i^T: L_i = [1/rho_i sum_j m_j (v_j - v_i) (x) grad_i W_ij] C_i^T, so both come
+    from the same sums (equal to correction_body followed by velocity_gradient_body).
+    """
+    l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
+    for a in range(3):
+        for b in range(3):
+            Mt[a, b] = 0.0 * x[i, 0]
+    vi0 = v[i, 0]
+    vi1 = v[i, 1]
+    vi2 = v[i, 2]
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        f = m[j] / rho[i]
+        g0 = gw[p, 0]
+        g1 = gw[p, 1]
+        g2 = gw[p, 2]
+        d0 = f * (v[j, 0] - vi0)
+        d1 = f * (v[j, 1] - vi1)
+        d2 = f * (v[j, 2] - vi2)
+        l00 += d0 * g0
+        l01 += d0 * g1
+        l02 += d0 * g2
+        l10 += d1 * g0
+        l11 += d1 * g1
+        l12 += d1 * g2
+        l20 += d2 * g0
+        l21 += d2 * g1
+        l22 += d2 * g2
+        if use_correction:
+            e0 = f * (x[j, 0] - x[i, 0])
+            e1 = f * (x[j, 1] - x[i, 1])
+            e2 = f * (x[j, 2] - x[i, 2])
+            Mt[0, 0] += e0 * g0
+            Mt[1, 0] += e0 * g1
+            Mt[2, 0] += e0 * g2
+            Mt[0, 1] += e1 * g0
+            Mt[1, 1] += e1 * g1
+            Mt[2, 1] += e1 * g2
+            Mt[0, 2] += e2 * g0
+            Mt[1, 2] += e2 * g1
+            Mt[2, 2] += e2 * g2
+    if use_correction:
+        active[i] = correction_inverse(Mt, det_min, out, S, Q)
+        for a in range(3):
+            for b in range(3):
+                C[i, a, b] = out[a, b]
+        L[i, 0, 0] = l00 * out[0, 0] + l01 * out[0, 1] + l02 * out[0, 2]
+        L[i, 0, 1] = l00 * out[1, 0] + l01 * out[1, 1] + l02 * out[1, 2]
+        L[i, 0, 2] = l00 * out[2, 0] + l01 * out[2, 1] + l02 * out[2, 2]
+        L[i, 1, 0] = l10 * out[0, 0] + l11 * out[0, 1] + l12 * out[0, 2]
+        L[i, 1, 1] = l10 * out[1, 0] + l11 * out[1, 1] + l12 * out[1, 2]
+        L[i, 1, 2] = l10 * out[2, 0] + l11 * out[2, 1] + l12 * out[2, 2]
+        L[i, 2, 0] = l20 * out[0, 0] + l21 * out[0, 1] + l22 * out[0, 2]
+        L[i, 2, 1] = l20 * out[1, 0] + l21 * out[1, 1] + l22 * out[1, 2]
+        L[i, 2, 2] = l20 * out[2, 0] + l21 * out[2, 1] + l22 * out[2, 2]
+    else:
+        L[i, 0, 0] = l00
+        L[i, 0, 1] = l01
+        L[i, 0, 2] = l02
+        L[i, 1, 0] = l10
+        L[i, 1, 1] = l11
+        L[i, 1, 2] = l12
+        L[i, 2, 0] = l20
+        L[i, 2, 1] = l21
+        L[i, 2, 2] = l22
 
 
 def forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta,
@@ -321,7 +392,7 @@ def family():
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, cell_coords, count_body, fill_body, correction_body, velocity_gradient_body,
-            forces_body, artificial_stress_body, xsph_body,
+            gradient_body, forces_body, artificial_stress_body, xsph_body,
             ("revolved_sdf_point", ind._revolved_sdf_point_src), ("contact_force_point", ct._contact_force_point_src),
             contact_body]
 

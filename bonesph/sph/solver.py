@@ -244,11 +244,10 @@ class _Work:
         s = m.settings
         n = m.n
         C = np.empty((n, 3, 3), st.x.dtype)
-        if s.kernel_correction:
-            active = np.empty(n, st.x.dtype)
-            self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min, C, active)
+        active = np.empty(n, st.x.dtype)
         L = np.empty((n, 3, 3), st.x.dtype)
-        self.k.velocity_gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, C, s.kernel_correction, L)
+        self.k.gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction,
+                        s.correction_det_min, C, active, L)
         self._C = C
         D = 0.5 * (L + L.transpose(0, 2, 1))
         Wsp = 0.5 * (L - L.transpose(0, 2, 1))

@@ -22,10 +22,10 @@ Geometry, units and boundary conditions (mm, N, MPa)
   f_i g_i = 0.  Solved by an active-set iteration: active nodes get u_z = z_c(r_i);
   an active node whose reaction is tensile (f_i < 0) is released, an inactive node that
   penetrates the cone (u_z,i < z_c(r_i), i.e. its surface lies above the cone face) is added,
-  until the set stops changing.  The contact radius is reported two ways: the radius of
-  the outermost active node, and the radius interpolated between it and the next node
-  outwards where the gap opens (linear interpolation of the zero of f on the active side
-  and of g on the inactive side, see ``_contact_radius``).
+  until the set stops changing (the start is the Sneddon radius for the first depth, then
+  the previous depth's radius scaled by d).  Contact radius: the node-based edge lies
+  between the outermost active top-face node r_i and the next node outwards r_o; the
+  midpoint is reported with the half-width (r_o - r_i) / 2 of that bracket.
 
 Method
 ------
@@ -46,22 +46,31 @@ Method
 * Linear systems: MKL PARDISO (``pypardiso``, symmetric positive definite mode) when it is
   installed, otherwise SciPy's SuperLU (same answers, several times slower and about
   twice the memory).
-* Convergence: the mesh family is indexed by a refinement factor n that divides every
-  size parameter (he, hc, c) and multiplies the angular and blend-zone cell counts.
-  The results at the three finest levels are Richardson-extrapolated with the observed
-  order (F(n) = F_inf + C n^-p, solved exactly for F_inf, C, p); the uncertainty stated
-  is |F_finest - F_inf| (the extrapolation is used as the reference only when the three
-  levels converge monotonically; the finest-level value is always stored alongside).
+* Convergence: the only singularity that matters is the flat-punch edge (stress ~ rho^-1/2,
+  so the force error decays only ~ he^1).  The reference family therefore halves he, the
+  element size at the punch edge (radially and through the thickness at the top face),
+  he = 0.06, 0.03, 0.015, 0.0075 mm, with hc = 0.05 mm, c = 0.3, m = 4 fixed.  F/d of the
+  three finest levels is Richardson-extrapolated with the observed order
+  (F = F_inf + C he^p, solved exactly for F_inf, C, p); the extrapolated value is the
+  reference when the three levels converge monotonically, otherwise the finest one.  The parameters that the family keeps
+  fixed (grading c, contact-zone size hc, angular count m, blend-zone cells) are varied one at
+  a time at he = 0.03 ("sensitivity" in the JSON); the largest relative change is added to
+  |F_finest - F_inf| / F_inf to give uncertainty_rel.  The cone force is insensitive to he
+  (no singular edge), so for the cone the finest level is the reference and uncertainty_rel
+  is the change over the last refinement plus the largest sensitivity change.
+* Check of the whole chain: the same code on blocks 16 x 16 x 8, 32 x 32 x 16 and
+  64 x 64 x 32 ("half_space_check") must tend to the Boussinesq value 2 a E / (1 - nu^2)
+  as the block grows (extrapolated in 1/L).
 
 How to run
 ----------
     .venv/bin/pip install scikit-fem pypardiso     # tools for this script only
     .venv/bin/python tests/verification/fe_reference/indentation_fe.py
 
-It writes ``indentation_fe.json`` next to itself.  ``--quick`` runs two coarse levels only
-(a smoke test, about a minute, writes ``indentation_fe_quick.json``).  Runtime of the full
-run on 2 cores: see ``wall_s`` in the JSON (about 15-20 minutes with pypardiso, peak
-memory about 4 GB).
+It writes ``indentation_fe.json`` next to itself.  ``--quick`` is a coarse smoke run (under a
+minute) that writes to the temporary directory.  The full run takes about RUNTIME minutes on
+2 cores with pypardiso (``wall_s`` in the JSON), peak memory about PEAKGB GB; one solve is at
+most about 200k unknowns.
 """
 
 from __future__ import annotations
@@ -71,6 +80,7 @@ import dataclasses
 import json
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -274,6 +284,7 @@ def assemble_elasticity(mesh, E: float = E_MPA, nu: float = NU, chunk: int = 150
         if ed.shape[1] != ne:  # older scikit-fem: element_dofs of the whole mesh
             ed = ed[:, el]
         gd = (3 * ed.T[:, :, None] + np.arange(3)[None, None, :]).reshape(ne, 3 * nb)
+        gd = gd.astype(np.int32)
         rows = np.repeat(gd, 3 * nb, axis=1).ravel()
         cols = np.tile(gd, (1, 3 * nb)).ravel()
         Kc = sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(ndof, ndof))
@@ -295,9 +306,10 @@ def _factor(A):
         lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                        options=dict(SymmetricMode=True))
         return lu.solve
-    ps = pypardiso.PyPardisoSolver(mtype=2)
+    ps = pypardiso.PyPardisoSolver(mtype=2, size_limit_storage=0)  # SPD; keep a hash only
     U = sp.triu(A, format="csr")
     U.sort_indices()
+    del A
     ps.factorize(U)
 
     def solve(b):
@@ -325,10 +337,13 @@ def solve_dirichlet(K, dofs: np.ndarray, values: np.ndarray):
     free = np.ones(n, dtype=bool)
     free[dofs] = False
     fi = np.flatnonzero(free)
-    Kfd = K[fi][:, dofs]
-    Kff = K[fi][:, fi]
+    Kf = K[fi]
+    rhs = -(Kf[:, dofs] @ values)
+    Kff = Kf[:, fi]
+    del Kf
     solve = _factor(Kff)
-    u[fi] = solve(-(Kfd @ values))
+    del Kff
+    u[fi] = solve(rhs)
     if hasattr(solve, "free"):
         solve.free()
     return u, K @ u
@@ -373,65 +388,59 @@ class Problem:
         u, f = self._solve(under, np.ones(len(under)))
         return 4.0 * float(f[3 * under + 2].sum())
 
-    def cone(self, d: float, alpha_deg: float = CONE_ALPHA_DEG, max_iter: int = 60):
-        """Unilateral frictionless cone contact by the active-set iteration."""
+    def cone(self, d: float, alpha_deg: float = CONE_ALPHA_DEG, a_guess: float | None = None,
+             max_iter: int = 60) -> dict:
+        """Unilateral frictionless cone contact by the active-set iteration.
+
+        Sign convention: u_z > 0 is into the block, the cone face is at z_c(r) = d - r cot(alpha)
+        and occupies z < z_c.  Gap g = u_z - z_c >= 0, nodal contact force f_z >= 0.
+        Active nodes: u_z = z_c prescribed.  Released: active nodes with f_z < 0 (the cone
+        would have to pull).  Added: inactive nodes with g < 0 (the surface lies above the
+        cone face, i.e. inside the cone).  Repeated until the set stops changing.
+        """
         cot = 1.0 / math.tan(math.radians(alpha_deg))
         r = self.r_top_all
         zc = d - r * cot
-        cand = zc > 0  # only these nodes can ever touch the cone
-        # start from the Sneddon contact radius
-        active = cand & (r <= half_space_cone(d, alpha_deg)[1])
+        cand = zc > 0.0  # only these nodes can ever touch the cone
+        if a_guess is None:
+            a_guess = half_space_cone(d, alpha_deg)[1]
+        active = cand & (r <= a_guess)
         history = []
-        for it in range(max_iter):
+        for _ in range(max_iter):
             nodes = self.top[active]
             u, f = self._solve(nodes, zc[active])
             fz = f[3 * self.top + 2]
-            uz = u[3 * self.top + 2]
-            gap = uz - zc
+            gap = u[3 * self.top + 2] - zc
             release = active & (fz < 0.0)
             add = (~active) & cand & (gap < 0.0)
-            history.append((int(active.sum()), int(release.sum()), int(add.sum())))
+            history.append([int(active.sum()), int(release.sum()), int(add.sum())])
             if not release.any() and not add.any():
                 break
             active = (active & ~release) | add
         else:
             raise RuntimeError(f"active set did not settle for d={d}: {history[-5:]}")
-        # every inactive top node with z_c <= 0 cannot penetrate if it lies on or below
-        # the plane z = 0; check it (pile-up would show up here)
-        outside = ~cand
-        assert np.all(uz[outside] - zc[outside] >= -1e-12), "penetration outside the cone"
-        force = 4.0 * float(fz[active].sum())
-        return dict(force=force, contact_radius_node=float(r[active].max()),
-                    contact_radius=_contact_radius(r, active, fz, gap),
-                    iterations=len(history), n_active=int(active.sum()))
+        # nodes outside the cone's footprint (z_c <= 0) must not have risen above z_c
+        if np.any(gap[~cand] < -1e-12):
+            raise RuntimeError("penetration outside the cone footprint")
+        a, da = _contact_radius(r, active)
+        return dict(force=4.0 * float(fz[active].sum()), contact_radius=a,
+                    contact_radius_halfwidth=da, contact_radius_node=float(r[active].max()),
+                    n_active=int(active.sum()), active_set_history=history)
 
 
-def _contact_radius(r: np.ndarray, active: np.ndarray, fz: np.ndarray, gap: np.ndarray) -> float:
-    """Contact radius from the top-node results, interpolated between the nodes.
+def _contact_radius(r: np.ndarray, active: np.ndarray) -> tuple[float, float]:
+    """Contact radius from the node-based active set: (midpoint, half-width).
 
-    Nodes are grouped into rings of (nearly) equal radius; on each ring the mean
-    reaction (active) or mean gap (inactive) is used.  The edge lies between the outermost
-    mostly-active ring r_i and the next ring r_o.  Near the edge of a smooth punch
-    the pressure falls like sqrt(a - r) and the gap opens like (r - a)^(3/2); the edge is
-    put where those two asymptotes, fitted through the values at r_i and r_o, give
-    consistent a: we simply take the midpoint weighted by the ring spacing, i.e.
-    a = r_i + (r_o - r_i) * w, with w from the sqrt/3/2-power ratio.
+    The edge of the contact lies between the outermost active top-face node (radius r_i)
+    and the next top-face node outwards (radius r_o); the midpoint is returned with the
+    half-width (r_o - r_i) / 2 of that bracket.
     """
-    ra = r[active].max()
-    outer = r[(~active) & (r > ra + 1e-12)]
+    ri = float(r[active].max())
+    outer = r[r > ri + 1e-12]
     if outer.size == 0:
-        return float(ra)
-    ro = outer.min()
-    # ring values
-    ring_i = np.abs(r - ra) < 1e-9
-    ring_o = np.abs(r - ro) < 1e-9
-    fi = max(float(np.mean(fz[ring_i])), 0.0)
-    go = max(float(np.mean(gap[ring_o])), 0.0)
-    # p ~ A sqrt(a - r) on the inside; g ~ B (r - a)^1.5 outside.  With a single
-    # unknown amplitude ratio we cannot fit both; use the midpoint, which is the unbiased
-    # choice for node-based contact detection, and report the node value too.
-    del fi, go
-    return float(0.5 * (ra + ro))
+        return ri, 0.0
+    ro = float(outer.min())
+    return 0.5 * (ri + ro), 0.5 * (ro - ri)
 
 
 # --------------------------------------------------------------------------------------
@@ -464,32 +473,174 @@ def richardson(ns, values):
                 error_estimate=float(abs(f3 - finf)))
 
 
+def _peak_rss_gb() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+
+
+def run_case(spec: MeshSpec, depths=CONE_DEPTHS, cone: bool = True, label: str = "") -> dict:
+    t1 = time.perf_counter()
+    pb = Problem(spec)
+    row = dict(label=label, mesh=dataclasses.asdict(spec), elements=int(pb.nelements),
+               dofs=int(pb.ndof), flat_punch_F_over_d=pb.flat_punch())
+    if cone:
+        out, a_guess, d_prev = [], None, None
+        for d in depths:
+            if d_prev is not None:  # the contact radius grows ~ linearly with d
+                a_guess = out[-1]["contact_radius"] * d / d_prev
+            c = pb.cone(d, a_guess=a_guess)
+            out.append(c)
+            d_prev = d
+        row.update(cone_force_N=[c["force"] for c in out],
+                   cone_contact_radius_mm=[c["contact_radius"] for c in out],
+                   cone_contact_radius_halfwidth_mm=[c["contact_radius_halfwidth"] for c in out],
+                   cone_active_nodes=[c["n_active"] for c in out],
+                   cone_active_set_iterations=[len(c["active_set_history"]) for c in out])
+    row["wall_s"] = round(time.perf_counter() - t1, 1)
+    row["peak_rss_GB"] = round(_peak_rss_gb(), 2)
+    del pb
+    print(json.dumps(row), flush=True)
+    return row
+
+
+# the reference mesh family: successive halving of the element size at the singular punch
+# edge (and of the first layer under the top face); everything else is fixed and its
+# influence is measured separately by the sensitivity runs
+BASE = MeshSpec(he=0.06, hc=0.05, c=0.30, m=4, ka=2, kc=3)
+HE_LEVELS = (0.06, 0.03, 0.015, 0.0075)
+SENSITIVITY_HE = 0.03
+SENSITIVITY = {"c/2": dict(c=0.15), "hc/2": dict(hc=0.025), "m*2": dict(m=8),
+               "ka,kc*2": dict(ka=4, kc=6)}
+HALF_SPACE_CHECK_L = (8.0, 16.0, 32.0)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="two coarse levels (smoke test)")
-    ap.add_argument("--levels", type=float, nargs="+", default=None)
+    ap.add_argument("--quick", action="store_true",
+                    help="coarse smoke run (under a minute); writes to the temp directory")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    levels = args.levels or ([0.5, 0.7] if args.quick else [1.0, 1.26, 1.59])
-    out = args.out or HERE / ("indentation_fe_quick.json" if args.quick else "indentation_fe.json")
-    base = MeshSpec()
     t0 = time.perf_counter()
-    res = []
-    for n in levels:
-        t1 = time.perf_counter()
-        pb = Problem(base.refined(n))
-        fd = pb.flat_punch()
-        cones = [pb.cone(d) for d in CONE_DEPTHS]
-        row = dict(n=n, mesh=dataclasses.asdict(pb.spec), elements=pb.nelements, dofs=pb.ndof,
-                   flat_punch_F_over_d=fd, cone_force_N=[c["force"] for c in cones],
-                   cone_contact_radius_mm=[c["contact_radius"] for c in cones],
-                   cone_contact_radius_node_mm=[c["contact_radius_node"] for c in cones],
-                   cone_active_set_iterations=[c["iterations"] for c in cones],
-                   wall_s=round(time.perf_counter() - t1, 1))
-        res.append(row)
-        print(json.dumps(row), flush=True)
-        del pb
-    print("done", time.perf_counter() - t0)
+    if args.quick:
+        he_levels, sens, hs_l = (0.24, 0.12, 0.06), {}, ()
+        base = dataclasses.replace(BASE, hc=0.1, c=0.5)
+    else:
+        he_levels, sens, hs_l, base = HE_LEVELS, SENSITIVITY, HALF_SPACE_CHECK_L, BASE
+    if args.out is not None:
+        out = args.out
+    elif args.quick:
+        out = Path(tempfile.gettempdir()) / "indentation_fe_quick.json"
+    else:
+        out = HERE / "indentation_fe.json"
+
+    levels = [run_case(dataclasses.replace(base, he=he), label=f"he={he}") for he in he_levels]
+    ns = [he_levels[0] / he for he in he_levels]
+
+    # --- flat punch: Richardson extrapolation in he over the three finest levels
+    fd = [lv["flat_punch_F_over_d"] for lv in levels]
+    rich = richardson(ns, fd)
+    # --- sensitivity to the parameters that the family keeps fixed
+    sref = next(lv for lv, he in zip(levels, he_levels) if he == SENSITIVITY_HE) if sens else None
+    sens_rows = {}
+    for name, kw in sens.items():
+        row = run_case(dataclasses.replace(base, he=SENSITIVITY_HE, **kw), label=name)
+        sens_rows[name] = dict(
+            change=kw, dofs=row["dofs"],
+            flat_punch_rel_change=row["flat_punch_F_over_d"] / sref["flat_punch_F_over_d"] - 1,
+            cone_force_rel_change=[a / b - 1 for a, b in
+                                   zip(row["cone_force_N"], sref["cone_force_N"])],
+            cone_contact_radius_mm=row["cone_contact_radius_mm"])
+    punch_bg = max([abs(v["flat_punch_rel_change"]) for v in sens_rows.values()], default=0.0)
+    if rich["monotone"] and rich["order"] is not None:
+        fd_ref, ref_kind = rich["value"], "richardson_extrapolated"
+    else:
+        fd_ref, ref_kind = fd[-1], "finest"
+    punch_unc = abs(fd[-1] - rich["value"]) / fd_ref + punch_bg
+
+    # --- cone: the force is already converged to far below 1 % on these meshes (the
+    # contact edge is not singular); the finest level is the reference and the spread
+    # over the last two levels plus the sensitivity runs is the uncertainty
+    fin = levels[-1]
+    cf = np.array(fin["cone_force_N"])
+    prev = np.array(levels[-2]["cone_force_N"])
+    cone_spread = float(np.max(np.abs(cf / prev - 1)))
+    cone_bg = max([max(abs(x) for x in v["cone_force_rel_change"]) for v in sens_rows.values()],
+                  default=0.0)
+    cone_unc = cone_spread + cone_bg
+    ca = np.array(fin["cone_contact_radius_mm"])
+    ca_hw = np.array(fin["cone_contact_radius_halfwidth_mm"])
+
+    # --- the same code on taller/wider blocks must approach the half-space value
+    hs_rows = []
+    for L in hs_l:
+        spec = dataclasses.replace(base, he=0.03, hc=0.08, half_width=L, depth=L, r2=0.75 * L,
+                                   kc=4)
+        row = run_case(spec, cone=False, label=f"block {2 * L:g} x {2 * L:g} x {L:g}")
+        hs_rows.append(dict(half_width_mm=L, depth_mm=L, dofs=row["dofs"],
+                            F_over_d=row["flat_punch_F_over_d"],
+                            ratio_to_half_space=row["flat_punch_F_over_d"]
+                            / half_space_punch_stiffness()))
+    hs_ext = (richardson([r["depth_mm"] for r in hs_rows],
+                         [r["ratio_to_half_space"] for r in hs_rows]) if len(hs_rows) >= 3 else None)
+
+    hs_cone = [half_space_cone(d) for d in CONE_DEPTHS]
+    result = {
+        "description": "FE reference (scikit-fem, 27-node hexahedra, quarter model) for the "
+                       "flat-punch and cone indentation of a finite elastic block; "
+                       "see indentation_fe.py",
+        "geometry": {"units": "mm, N, MPa", "x_mm": [0.0, LX], "y_mm": [0.0, LY],
+                     "z_mm": [0.0, LZ], "top_face": "z = 0, z points into the block",
+                     "indenter_axis": [XC, YC],
+                     "bottom_face": "z = 4 fully fixed (u = 0)",
+                     "side_faces": "traction-free", "rest_of_top_face": "traction-free",
+                     "model": "quarter x, y in [4, 8] with u_x = 0 on x = 4, u_y = 0 on y = 4; "
+                              "forces are for the full block"},
+        "material": {"E_MPa": E_MPA, "nu": NU, "model": "linear elastic, small strain"},
+        "flat_punch": {
+            "radius_mm": PUNCH_RADIUS,
+            "F_over_d_N_per_mm": fd_ref,
+            "reference": ref_kind,
+            "F_over_d_finest_N_per_mm": fd[-1],
+            "uncertainty_rel": punch_unc,
+            "richardson": rich,
+            "background_sensitivity_rel": punch_bg,
+            "resolutions": [dict(he_mm=he, elements=lv["elements"], dofs=lv["dofs"],
+                                 F_over_d_N_per_mm=lv["flat_punch_F_over_d"])
+                            for he, lv in zip(he_levels, levels)],
+            "half_space_F_over_d": half_space_punch_stiffness(),
+            "ratio_to_half_space": fd_ref / half_space_punch_stiffness(),
+            "bc": "u_z = d at all top-face nodes with r <= a, tangential free",
+        },
+        "cone": {
+            "alpha_deg": CONE_ALPHA_DEG,
+            "depths_mm": list(CONE_DEPTHS),
+            "force_N": cf.tolist(),
+            "contact_radius_mm": ca.tolist(),
+            "contact_radius_bracket_halfwidth_mm": ca_hw.tolist(),
+            "contact_radius_outermost_active_node_mm": (ca - ca_hw).tolist(),
+            "reference": "finest",
+            "uncertainty_rel": cone_unc,
+            "resolutions": [dict(he_mm=he, dofs=lv["dofs"], force_N=lv["cone_force_N"],
+                                 contact_radius_mm=lv["cone_contact_radius_mm"],
+                                 active_set_iterations=lv["cone_active_set_iterations"])
+                            for he, lv in zip(he_levels, levels)],
+            "half_space_force_N": [f for f, _ in hs_cone],
+            "half_space_contact_radius_mm": [a for _, a in hs_cone],
+            "contact": "frictionless unilateral, node-based, active-set iteration",
+        },
+        "sensitivity_at_he_mm": SENSITIVITY_HE if sens else None,
+        "sensitivity": sens_rows,
+        "half_space_check": {"blocks": hs_rows, "extrapolated_ratio": hs_ext},
+        "mesh_family": dataclasses.asdict(base) | {"he": list(he_levels)},
+        "scikit_fem_version": skfem.__version__,
+        "linear_solver": solver_name(),
+        "python": sys.version.split()[0],
+        "numpy_version": np.__version__,
+        "peak_rss_GB": round(_peak_rss_gb(), 2),
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out} in {result['wall_s']} s")
     return 0
 
 

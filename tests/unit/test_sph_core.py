@@ -1,0 +1,135 @@
+"""Compiled SPH building blocks against their plain references."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bonesph.errors import InputError
+
+
+def _cloud(n_side=8, dx=0.1, seed=0):
+    from bonesph.verification.setups import lattice
+
+    rng = np.random.default_rng(seed)
+    x = lattice(n_side, n_side, n_side, dx)
+    return x + rng.uniform(-0.2, 0.2, x.shape) * dx, rng
+
+
+@pytest.mark.parametrize("kind", ["cubic", "wendland_c2"])
+def test_compiled_kernels_match_numpy(kind):
+    from bonesph.sph import _cpu
+    from bonesph.sph.kernels import KERNEL_IDS, kernel_reference
+
+    h = 0.12
+    r = np.linspace(0, 2.5 * h, 97)
+    w_ref, dw_ref = kernel_reference(kind, r, h)
+    w = np.array([_cpu.kernel_w(KERNEL_IDS[kind], ri, h) for ri in r])
+    dw = np.array([_cpu.kernel_dwdr(KERNEL_IDS[kind], ri, h) for ri in r])
+    np.testing.assert_allclose(w, w_ref, rtol=1e-13, atol=1e-12 * w_ref.max())
+    np.testing.assert_allclose(dw, dw_ref, rtol=1e-13, atol=1e-12 * np.abs(dw_ref).max())
+    # dW/dr is the derivative of W (central differences, error O(dr^2))
+    fd = np.gradient(w_ref, r)
+    inner = (r > 0.05 * h) & (r < 1.9 * h) & (np.abs(r - h) > 0.05 * h)
+    np.testing.assert_allclose(dw[inner], fd[inner], rtol=0.02, atol=1e-3 * np.abs(dw_ref).max())
+
+
+def test_fused_gradient_equals_correction_then_gradient():
+    from bonesph.sph import _cpu
+    from bonesph.sph.neighbours import build_neighbours
+
+    x, rng = _cloud()
+    n = len(x)
+    nl = build_neighbours(x, 0.12, 0)
+    m = rng.uniform(0.9, 1.1, n) * 1e-3
+    rho = rng.uniform(0.9, 1.1, n)
+    v = rng.standard_normal((n, 3))
+    C1, L1, a1 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _cpu.correction_matrices(x, m, rho, nl.start, nl.j, nl.gw, 1e-3, C1, a1)
+    _cpu.velocity_gradient(x, v, m, rho, nl.start, nl.j, nl.gw, C1, True, L1)
+    C2, L2, a2 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, C2, a2, L2)
+    np.testing.assert_allclose(C2, C1, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(L2, L1, rtol=1e-10, atol=1e-10 * np.abs(L1).max())
+
+
+def test_momentum_is_conserved_by_the_pair_forces():
+    # Each pair term is antisymmetric, so sum_i m_i a_i = 0 to round-off for any stress.
+    from bonesph.sph import _cpu
+    from bonesph.sph.neighbours import build_neighbours
+
+    x, rng = _cloud()
+    n = len(x)
+    nl = build_neighbours(x, 0.12, 0)
+    m = rng.uniform(0.9, 1.1, n)
+    rho = rng.uniform(0.9, 1.1, n)
+    v = rng.standard_normal((n, 3))
+    sig = rng.standard_normal((n, 3, 3))
+    sig = sig + sig.transpose(0, 2, 1)
+    C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, C, act, L)
+    R = np.zeros((n, 3, 3))
+    _cpu.artificial_stress(sig, rho, 0.3, R)
+    acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
+    _cpu.forces(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.gw, C, True, 1.0, 0.5, 4, 1.0,
+                acc, pav, pas)
+    total = (m[:, None] * acc).sum(axis=0)
+    scale = np.abs(m[:, None] * acc).sum()
+    assert np.abs(total).max() < 1e-12 * scale
+    assert pav.sum() >= 0  # viscosity only dissipates
+
+
+def test_sym_eig3_and_pinv():
+    from bonesph.sph import _cpu, pair_physics
+    from bonesph.sph.backend import compile_family
+
+    f = compile_family([pair_physics.sym_eig3])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        A = rng.standard_normal((3, 3))
+        A = A + A.T
+        B, Q = A.copy(), np.empty((3, 3))
+        f.sym_eig3(B, Q)
+        np.testing.assert_allclose(Q @ np.diag(np.diag(B)) @ Q.T, A, atol=1e-12)
+        np.testing.assert_allclose(np.sort(np.diag(B)), np.linalg.eigvalsh(A), atol=1e-12)
+    A = rng.standard_normal((3, 3))
+    A[2] = A[0] - 2 * A[1]  # rank 2
+    out, S, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    assert _cpu.correction_inverse(A, 1e-3, out, S, Q) == 0.0
+    np.testing.assert_allclose(out, np.linalg.pinv(A), atol=1e-10)
+
+
+def test_settings_validation_and_unstable_step():
+    from bonesph.sph.materials import elastic
+    from bonesph.sph.settings import SolverSettings
+    from bonesph.sph.solver import SolverError, initial_state, stable_time_step, step
+    from bonesph.verification.setups import lattice, single_material_model
+
+    with pytest.raises(InputError, match="cfl"):
+        SolverSettings(cfl=2.0)
+    with pytest.raises(InputError, match="kernel"):
+        SolverSettings(kernel="gauss")
+    par = elastic.ElasticParams(youngs_modulus_mpa=300, poisson_ratio=0.3, density_t_per_mm3=1.9e-9)
+    x = lattice(3, 3, 3, 0.1)
+    model = single_material_model(x, 0.1, elastic, par, settings=SolverSettings())
+    st = initial_state(model)
+    with pytest.raises(SolverError, match="above the stable limit"):
+        step(model, st, dt=2 * stable_time_step(model, st))
+
+
+def test_nan_and_escape_stop_the_run():
+    from bonesph.sph.materials import elastic
+    from bonesph.sph.settings import SolverSettings
+    from bonesph.sph.solver import SolverError, check_state, initial_state
+    from bonesph.verification.setups import lattice, single_material_model
+
+    par = elastic.ElasticParams(youngs_modulus_mpa=300, poisson_ratio=0.3, density_t_per_mm3=1.9e-9)
+    model = single_material_model(lattice(3, 3, 3, 0.1), 0.1, elastic, par, settings=SolverSettings())
+    st = initial_state(model)
+    st.v[4, 1] = np.nan
+    with pytest.raises(SolverError, match="NaN in particle 4"):
+        check_state(model, st)
+    st = initial_state(model)
+    st.x[2, 0] = 1e3
+    with pytest.raises(SolverError, match="left the domain"):
+        check_state(model, st)
