@@ -22,6 +22,8 @@ kernel_dwdr = _F.kernel_dwdr
 correction_inverse = _F.correction_inverse
 count_body = _F.count_body
 fill_body = _F.fill_body
+count_candidates_body = _F.count_candidates_body
+fill_candidates_body = _F.fill_candidates_body
 correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
@@ -29,6 +31,8 @@ gradient_body = _F.gradient_body
 artificial_stress_body = _F.artificial_stress_body
 xsph_body = _F.xsph_body
 contact_body = _F.contact_body
+split_body = _F.split_body
+stress_power_body = _F.stress_power_body
 
 
 class _TwoWay:
@@ -86,6 +90,22 @@ def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kerne
     r2max = radius * radius
     for i in nb.prange(x.shape[0]):
         fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw)
+
+
+@_TwoWay
+def count_from_candidates(x, cstart, cj, radius, counts):
+    """Candidates (Verlet list) within ``radius`` now, per particle."""
+    r2max = radius * radius
+    for i in nb.prange(x.shape[0]):
+        counts[i] = count_candidates_body(i, x, cstart, cj, r2max)
+
+
+@_TwoWay
+def fill_from_candidates(x, cstart, cj, radius, h, kernel, start, jlist, w, gw):
+    """The current pairs with W and grad W, from the candidates."""
+    r2max = radius * radius
+    for i in nb.prange(x.shape[0]):
+        fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw)
 
 
 @_TwoWay
@@ -151,3 +171,17 @@ def contact(x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness,
         out9 = np.empty(9)
         contact_body(i, x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffness, mu, v_reg, f_out,
                      diss_out, flag_out, out9)
+
+
+@_TwoWay
+def split_gradient(L, D, W, sig, m, rho, dt, p0):
+    """D, W from L; stress power before the update; density by continuity (split_body)."""
+    for i in nb.prange(L.shape[0]):
+        split_body(i, L, D, W, sig, m, rho, dt, p0)
+
+
+@_TwoWay
+def stress_power(sig, D, m, rho, diss, p1, pd):
+    """Stress power and plastic dissipation with the updated volumes (stress_power_body)."""
+    for i in nb.prange(sig.shape[0]):
+        stress_power_body(i, sig, D, m, rho, diss, p1, pd)

@@ -9,8 +9,6 @@ without a GPU).
 
 from __future__ import annotations
 
-import math
-
 from numba import cuda, float64
 
 from bonesph.sph import particle_loops as _pl
@@ -25,6 +23,8 @@ forces_body = _F.forces_body
 gradient_body = _F.gradient_body
 artificial_stress_body = _F.artificial_stress_body
 contact_body = _F.contact_body
+split_body = _F.split_body
+stress_power_body = _F.stress_power_body
 
 THREADS = 128
 
@@ -172,31 +172,16 @@ def k_drift(x, v, dt):
 
 @cuda.jit
 def k_split_l(L, D, W, sig, m, rho, dt, p0):
-    """D = sym L, W = skew L; p0[i] = V_i sigma_i : D_i; rho <- rho exp(-tr D dt)."""
     i = cuda.grid(1)
     if i < L.shape[0]:
-        s = 0.0
-        for a in range(3):
-            for b in range(3):
-                d = 0.5 * (L[i, a, b] + L[i, b, a])
-                D[i, a, b] = d
-                W[i, a, b] = 0.5 * (L[i, a, b] - L[i, b, a])
-                s += sig[i, a, b] * d
-        p0[i] = m[i] / rho[i] * s
-        rho[i] = rho[i] * math.exp(-(D[i, 0, 0] + D[i, 1, 1] + D[i, 2, 2]) * dt)
+        split_body(i, L, D, W, sig, m, rho, dt, p0)
 
 
 @cuda.jit
 def k_stress_power(sig, D, m, rho, diss, p1, pd):
     i = cuda.grid(1)
     if i < sig.shape[0]:
-        s = 0.0
-        for a in range(3):
-            for b in range(3):
-                s += sig[i, a, b] * D[i, a, b]
-        vol = m[i] / rho[i]
-        p1[i] = vol * s
-        pd[i] = vol * diss[i]
+        stress_power_body(i, sig, D, m, rho, diss, p1, pd)
 
 
 @cuda.jit

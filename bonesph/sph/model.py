@@ -159,11 +159,13 @@ class State:
     n_contact: int = 0
     prescribed_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     energy: dict = field(default_factory=lambda: {k: 0.0 for k in ENERGY_TERMS})
+    cache: dict = field(default_factory=dict, repr=False)  # solver work data (neighbour lists), not state
 
     def copy(self) -> "State":
-        """A deep copy (checkpoints, resume tests)."""
+        """A deep copy (checkpoints, resume tests); the work cache is not copied."""
         kw = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
         kw["energy"] = dict(self.energy)
+        kw["cache"] = {}
         return State(**kw)
 
 

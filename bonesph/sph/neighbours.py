@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NeighbourList", "build_neighbours", "neighbours_reference"]
+__all__ = ["NeighbourList", "build_neighbours", "neighbours_reference", "VerletLists"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,7 +37,8 @@ class NeighbourList:
         return int(self.j.shape[0])
 
 
-def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200) -> NeighbourList:
+def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,
+                     radius: float | None = None) -> NeighbourList:
     """Pairs within 2h of each particle, with W and grad W, by a cell list.
 
     Args:
@@ -52,7 +53,7 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     """
     from bonesph.sph import _cpu
 
-    radius = 2.0 * h
+    radius = 2.0 * h if radius is None else radius
     x = np.ascontiguousarray(x)
     lo = x.min(axis=0) - 1e-9
     ncell = np.maximum(((x.max(axis=0) - lo) / radius).astype(np.int64) + 1, 1)
@@ -87,3 +88,56 @@ def neighbours_reference(x: np.ndarray, h: float) -> list[set[int]]:
     tree = cKDTree(x)
     pairs = tree.query_ball_point(x, r=2.0 * h * (1 - 1e-12))
     return [set(p) - {i} for i, p in enumerate(pairs)]
+
+
+class VerletLists:
+    """Pairs within the support found every step from a candidate list with a skin.
+
+    Candidates are all pairs within 2h (1 + skin) found by the cell list; they are rebuilt
+    when any particle has moved more than half the skin since, so no pair within 2h can be
+    missing (two particles approach by at most twice the largest displacement). Every
+    step the candidates are filtered to r < 2h and W, grad W computed: the same pairs as
+    :func:`build_neighbours`, at a fraction of the search cost (about 1.5 candidates per
+    pair instead of the 27 cells' ~90 particles).
+
+    Args:
+        h: smoothing length [mm].
+        kernel: kernels.CUBIC or kernels.WENDLAND_C2.
+        skin: skin as a fraction of the support 2h.
+    """
+
+    def __init__(self, h: float, kernel: int = 0, skin: float = 0.15) -> None:
+        self.h = h
+        self.kernel = kernel
+        self.skin_mm = skin * 2.0 * h
+        self.x_ref = None
+        self.candidates = None
+        self.rebuilds = 0
+        self._buf = None  # pair buffers reused step to step (no fresh pages every step)
+
+    def update(self, x: np.ndarray) -> NeighbourList:
+        """The pairs of the current positions ``x`` (valid until the next update: the
+        arrays are reused)."""
+        from bonesph.sph import _cpu
+
+        if self.x_ref is None or self.x_ref.shape != x.shape or \
+                float(np.max(np.sum((x - self.x_ref) ** 2, axis=1))) > (0.5 * self.skin_mm) ** 2:
+            self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
+                                               max_per_particle=400)
+            self.x_ref = x.copy()
+            self.rebuilds += 1
+        c = self.candidates
+        n = x.shape[0]
+        counts = np.empty(n, dtype=np.int64)
+        radius = 2.0 * self.h
+        _cpu.count_from_candidates(x, c.start, c.j, radius, counts)
+        start = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=start[1:])
+        npairs = int(start[-1])
+        if self._buf is None or self._buf[0].shape[0] < npairs or self._buf[1].dtype != x.dtype:
+            cap = int(npairs * 1.2) + 16
+            self._buf = (np.empty(cap, dtype=np.int32), np.empty(cap, dtype=x.dtype),
+                         np.empty((cap, 3), dtype=x.dtype))
+        j, w, gw = (b[:npairs] for b in self._buf)
+        _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, start, j, w, gw)
+        return NeighbourList(start=start, j=j, w=w, gw=gw)

@@ -23,8 +23,8 @@ import math
 from bonesph.sph.kernels import kernel_dwdr, kernel_w
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
-__all__ = ["cell_coords", "count_body", "fill_body", "correction_body", "velocity_gradient_body", "gradient_body", "forces_body",
-           "artificial_stress_body", "xsph_body", "contact_body", "family"]
+__all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body", "correction_body", "velocity_gradient_body", "gradient_body", "forces_body",
+           "artificial_stress_body", "xsph_body", "split_body", "stress_power_body", "contact_body", "family"]
 
 
 def cell_coords(x, lo, cell_size, ncell, i):
@@ -95,6 +95,39 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, s
                     gw[p_out, 1] = f * d1
                     gw[p_out, 2] = f * d2
                     p_out += 1
+
+
+def count_candidates_body(i, x, cstart, cj, r2max):
+    """Number of candidates of i (a Verlet list) that lie within the support now."""
+    c = 0
+    for p in range(cstart[i], cstart[i + 1]):
+        j = cj[p]
+        d0 = x[i, 0] - x[j, 0]
+        d1 = x[i, 1] - x[j, 1]
+        d2 = x[i, 2] - x[j, 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 < r2max:
+            c += 1
+    return c
+
+
+def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw):
+    """The candidates of i within the support, with W and grad_i W_ij, into its CSR row."""
+    p_out = start[i]
+    for p in range(cstart[i], cstart[i + 1]):
+        j = cj[p]
+        d0 = x[i, 0] - x[j, 0]
+        d1 = x[i, 1] - x[j, 1]
+        d2 = x[i, 2] - x[j, 2]
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        if r2 < r2max:
+            r = math.sqrt(r2)
+            jlist[p_out] = j
+            w[p_out] = kernel_w(kernel, r, h)
+            f = kernel_dwdr(kernel, r, h) / r
+            gw[p_out, 0] = f * d0
+            gw[p_out, 1] = f * d1
+            gw[p_out, 2] = f * d2
+            p_out += 1
 
 
 def correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q):
@@ -342,6 +375,31 @@ def artificial_stress_body(i, sig, rho, eps, R, s, out, Q):
             R[i, a, b] = out[a, b]
 
 
+def split_body(i, L, D, W, sig, m, rho, dt, p0):
+    """D = sym L, W = skew L; p0[i] = V_i sigma_i : D_i with V_i = m_i / rho_i^n; then
+    the continuity equation rho_i <- rho_i exp(-tr D_i dt)."""
+    s = 0.0 * L[i, 0, 0]
+    for a in range(3):
+        for b in range(3):
+            d = 0.5 * (L[i, a, b] + L[i, b, a])
+            D[i, a, b] = d
+            W[i, a, b] = 0.5 * (L[i, a, b] - L[i, b, a])
+            s += sig[i, a, b] * d
+    p0[i] = m[i] / rho[i] * s
+    rho[i] = rho[i] * math.exp(-(D[i, 0, 0] + D[i, 1, 1] + D[i, 2, 2]) * dt)
+
+
+def stress_power_body(i, sig, D, m, rho, diss, p1, pd):
+    """p1[i] = V_i sigma_i : D_i and pd[i] = V_i diss_i with the updated volume."""
+    s = 0.0 * sig[i, 0, 0]
+    for a in range(3):
+        for b in range(3):
+            s += sig[i, a, b] * D[i, a, b]
+    vol = m[i] / rho[i]
+    p1[i] = vol * s
+    pd[i] = vol * diss[i]
+
+
 def xsph_body(i, v, m, rho, start, jlist, w, eps, dv):
     """XSPH velocity correction of particle i [mm/s]."""
     s0 = 0.0 * v[i, 0]
@@ -391,8 +449,8 @@ def family():
 
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
-            pp.correction_inverse, cell_coords, count_body, fill_body, correction_body, velocity_gradient_body,
-            gradient_body, forces_body, artificial_stress_body, xsph_body,
+            pp.correction_inverse, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body, correction_body, velocity_gradient_body,
+            gradient_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
             ("revolved_sdf_point", ind._revolved_sdf_point_src), ("contact_force_point", ct._contact_force_point_src),
             contact_body]
 

@@ -183,10 +183,14 @@ def energy_balance(state: State) -> dict:
 
 
 def _neighbours(model: Model, state: State):
+    """The pairs of the state's positions, from its Verlet lists (made on first use)."""
     from bonesph.sph.kernels import KERNEL_IDS
-    from bonesph.sph.neighbours import build_neighbours
+    from bonesph.sph.neighbours import VerletLists
 
-    return build_neighbours(state.x, model.h, KERNEL_IDS[model.settings.kernel])
+    vl = state.cache.get("verlet")
+    if vl is None or vl.h != model.h:
+        vl = state.cache["verlet"] = VerletLists(model.h, KERNEL_IDS[model.settings.kernel])
+    return vl.update(state.x)
 
 
 class _Work:
@@ -249,18 +253,18 @@ class _Work:
         self.k.gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction,
                         s.correction_det_min, C, active, L)
         self._C = C
-        D = 0.5 * (L + L.transpose(0, 2, 1))
-        Wsp = 0.5 * (L - L.transpose(0, 2, 1))
-        vol = m.mass / st.rho
-        p0 = float(np.einsum("i,iab,iab->", vol, st.sig, D, dtype=np.float64))
-        st.rho *= np.exp(-np.trace(D, axis1=1, axis2=2) * dt)
+        D = np.empty_like(L)
+        Wsp = np.empty_like(L)
+        pw = np.empty(n, np.float64)
+        self.k.split_gradient(L, D, Wsp, st.sig, m.mass, st.rho, dt, pw)
+        p0 = float(pw.sum())
         diss = np.zeros(n, st.x.dtype)
         for b in m.materials:
             b.module.update_range(st.sig, D, Wsp, dt, st.mat, b.packed, b.idx, diss)
-        vol = m.mass / st.rho
-        p1 = float(np.einsum("i,iab,iab->", vol, st.sig, D, dtype=np.float64))
-        st.energy["internal"] += 0.5 * (p0 + p1) * dt
-        st.energy["plastic_dissipation"] += float(np.sum(vol * diss, dtype=np.float64))
+        pd = np.empty(n, np.float64)
+        self.k.stress_power(st.sig, D, m.mass, st.rho, diss, pw, pd)
+        st.energy["internal"] += 0.5 * (p0 + float(pw.sum())) * dt
+        st.energy["plastic_dissipation"] += float(pd.sum())
 
     def forces(self, st: State, nl, dt: float) -> None:
         """a^(n+1) at x^(n+1); the stabilisation and friction powers are booked over dt."""

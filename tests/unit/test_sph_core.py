@@ -133,3 +133,21 @@ def test_nan_and_escape_stop_the_run():
     st.x[2, 0] = 1e3
     with pytest.raises(SolverError, match="left the domain"):
         check_state(model, st)
+
+
+def test_verlet_lists_give_the_same_pairs_as_a_fresh_search():
+    from bonesph.sph.neighbours import VerletLists, build_neighbours
+
+    x, rng = _cloud(seed=4)
+    h = 0.12
+    vl = VerletLists(h, 0, skin=0.15)
+    for k in range(6):
+        nl = vl.update(x)
+        ref = build_neighbours(x, h, 0)
+        for i in range(len(x)):
+            a = nl.j[nl.start[i]:nl.start[i + 1]]
+            b = ref.j[ref.start[i]:ref.start[i + 1]]
+            assert set(a.tolist()) == set(b.tolist())
+        np.testing.assert_allclose(np.sort(nl.w), np.sort(ref.w), rtol=1e-14)
+        x = x + rng.uniform(-1, 1, x.shape) * 0.004  # < half the skin (0.018 mm) per move
+    assert vl.rebuilds < 6  # the candidates were reused at least once
