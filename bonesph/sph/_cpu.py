@@ -28,6 +28,7 @@ correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
 gradient_body = _F.gradient_body
+stress_term_body = _F.stress_term_body
 artificial_stress_body = _F.artificial_stress_body
 xsph_body = _F.xsph_body
 contact_body = _F.contact_body
@@ -140,10 +141,15 @@ def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active,
 @_TwoWay
 def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
            av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as):
-    """Accelerations [mm/s^2] and stabilisation powers of every particle (see forces_body)."""
-    for i in nb.prange(x.shape[0]):
-        forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha,
-                    av_beta, as_n, w_dp, acc, power_av, power_as)
+    """Accelerations [mm/s^2] and stabilisation powers of every particle: first
+    B = sigma C / rho^2 per particle, then the pair sums (see forces_body)."""
+    n = x.shape[0]
+    B = np.empty((n, 3, 3), dtype=sig.dtype)
+    for i in nb.prange(n):
+        stress_term_body(i, sig, C, rho, use_correction, B)
+    for i in nb.prange(n):
+        forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
+                    power_av, power_as)
 
 
 @_TwoWay

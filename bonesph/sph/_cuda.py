@@ -21,6 +21,7 @@ correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
 gradient_body = _F.gradient_body
+stress_term_body = _F.stress_term_body
 artificial_stress_body = _F.artificial_stress_body
 contact_body = _F.contact_body
 split_body = _F.split_body
@@ -101,12 +102,19 @@ def k_gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, activ
 
 
 @cuda.jit
-def k_forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
-             w_dp, acc, power_av, power_as):
+def k_stress_term(sig, C, rho, use_correction, B):
+    i = cuda.grid(1)
+    if i < sig.shape[0]:
+        stress_term_body(i, sig, C, rho, use_correction, B)
+
+
+@cuda.jit
+def k_forces(x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+             power_as):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha,
-                    av_beta, as_n, w_dp, acc, power_av, power_as)
+        forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
+                    power_av, power_as)
 
 
 @cuda.jit

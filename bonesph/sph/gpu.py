@@ -76,6 +76,7 @@ class GpuSolver:
         self.f_contact = d(np.ascontiguousarray(state.f_contact, dtype=np.float64))
         z3 = lambda: cuda.device_array((n, 3, 3))  # noqa: E731
         self.L, self.D, self.W, self.C, self.R = z3(), z3(), z3(), z3(), cuda.to_device(np.zeros((n, 3, 3)))
+        self.B = z3()
         self.active = cuda.device_array(n)
         self.e_parts = cuda.device_array((5, n))
         self.f_pres = cuda.device_array((n, 3))
@@ -180,9 +181,9 @@ class GpuSolver:
         if s.artificial_stress_eps > 0:
             k.k_artificial_stress[bl, k.THREADS](self.sig, self.rho, s.artificial_stress_eps, self.R)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
-        k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.sig, self.R, start,
-                                  jlist, w, gw, self.C, s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp,
-                                  self.acc, self.pav, self.pas)
+        k.k_stress_term[bl, k.THREADS](self.sig, self.C, self.rho, s.kernel_correction, self.B)
+        k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R, start,
+                                  jlist, w, gw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas)
         e["viscous_dissipation"] += float(k.device_sum(self.pav)) * dt
         e["artificial_stress_work"] += float(k.device_sum(self.pas)) * dt
         if lo.indenter is not None:

@@ -23,7 +23,7 @@ import math
 from bonesph.sph.kernels import kernel_dwdr, kernel_w
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
-__all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body", "correction_body", "velocity_gradient_body", "gradient_body", "forces_body",
+__all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "artificial_stress_body", "xsph_body", "split_body", "stress_power_body", "contact_body", "family"]
 
 
@@ -261,57 +261,46 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C,
         L[i, 2, 2] = l22
 
 
-def forces_body(i, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta,
-                as_n, w_dp, acc, power_av, power_as):
-    """Acceleration of particle i [mm/s^2]; power_av[i] viscous dissipation rate and
+def stress_term_body(i, sig, C, rho, use_correction, B):
+    """B_i = sigma_i C_i / rho_i^2 (C_i = I without correction): the particle's own factor
+    in the momentum equation, computed once per particle instead of once per pair."""
+    ri2 = 1.0 / (rho[i] * rho[i])
+    for a in range(3):
+        for b in range(3):
+            if use_correction:
+                B[i, a, b] = (sig[i, a, 0] * C[i, 0, b] + sig[i, a, 1] * C[i, 1, b] + sig[i, a, 2] * C[i, 2, b]) * ri2
+            else:
+                B[i, a, b] = sig[i, a, b] * ri2
+
+
+def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
+                power_av, power_as):
+    """Acceleration of particle i [mm/s^2]:
+    a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij with
+    B = sigma C / rho^2 (stress_term_body); power_av[i] viscous dissipation rate and
     power_as[i] artificial-stress power (half of each pair's) [mJ/s]."""
     a0 = 0.0 * x[i, 0]
     a1 = 0.0 * x[i, 0]
     a2 = 0.0 * x[i, 0]
     pav = 0.0 * x[i, 0]
     pas = 0.0 * x[i, 0]
-    ri2 = 1.0 / (rho[i] * rho[i])
-    # A_i = sig_i C_i / rho_i^2, reused for every neighbour
-    if use_correction:
-        A00 = (sig[i, 0, 0] * C[i, 0, 0] + sig[i, 0, 1] * C[i, 1, 0] + sig[i, 0, 2] * C[i, 2, 0]) * ri2
-        A01 = (sig[i, 0, 0] * C[i, 0, 1] + sig[i, 0, 1] * C[i, 1, 1] + sig[i, 0, 2] * C[i, 2, 1]) * ri2
-        A02 = (sig[i, 0, 0] * C[i, 0, 2] + sig[i, 0, 1] * C[i, 1, 2] + sig[i, 0, 2] * C[i, 2, 2]) * ri2
-        A10 = (sig[i, 1, 0] * C[i, 0, 0] + sig[i, 1, 1] * C[i, 1, 0] + sig[i, 1, 2] * C[i, 2, 0]) * ri2
-        A11 = (sig[i, 1, 0] * C[i, 0, 1] + sig[i, 1, 1] * C[i, 1, 1] + sig[i, 1, 2] * C[i, 2, 1]) * ri2
-        A12 = (sig[i, 1, 0] * C[i, 0, 2] + sig[i, 1, 1] * C[i, 1, 2] + sig[i, 1, 2] * C[i, 2, 2]) * ri2
-        A20 = (sig[i, 2, 0] * C[i, 0, 0] + sig[i, 2, 1] * C[i, 1, 0] + sig[i, 2, 2] * C[i, 2, 0]) * ri2
-        A21 = (sig[i, 2, 0] * C[i, 0, 1] + sig[i, 2, 1] * C[i, 1, 1] + sig[i, 2, 2] * C[i, 2, 1]) * ri2
-        A22 = (sig[i, 2, 0] * C[i, 0, 2] + sig[i, 2, 1] * C[i, 1, 2] + sig[i, 2, 2] * C[i, 2, 2]) * ri2
-    else:
-        A00 = sig[i, 0, 0] * ri2
-        A01 = sig[i, 0, 1] * ri2
-        A02 = sig[i, 0, 2] * ri2
-        A10 = sig[i, 1, 0] * ri2
-        A11 = sig[i, 1, 1] * ri2
-        A12 = sig[i, 1, 2] * ri2
-        A20 = sig[i, 2, 0] * ri2
-        A21 = sig[i, 2, 1] * ri2
-        A22 = sig[i, 2, 2] * ri2
+    A00 = B[i, 0, 0]
+    A01 = B[i, 0, 1]
+    A02 = B[i, 0, 2]
+    A10 = B[i, 1, 0]
+    A11 = B[i, 1, 1]
+    A12 = B[i, 1, 2]
+    A20 = B[i, 2, 0]
+    A21 = B[i, 2, 1]
+    A22 = B[i, 2, 2]
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         g0 = gw[p, 0]
         g1 = gw[p, 1]
         g2 = gw[p, 2]
-        rj2 = 1.0 / (rho[j] * rho[j])
-        t0 = A00 * g0 + A01 * g1 + A02 * g2
-        t1 = A10 * g0 + A11 * g1 + A12 * g2
-        t2 = A20 * g0 + A21 * g1 + A22 * g2
-        if use_correction:
-            h0 = C[j, 0, 0] * g0 + C[j, 0, 1] * g1 + C[j, 0, 2] * g2
-            h1 = C[j, 1, 0] * g0 + C[j, 1, 1] * g1 + C[j, 1, 2] * g2
-            h2 = C[j, 2, 0] * g0 + C[j, 2, 1] * g1 + C[j, 2, 2] * g2
-        else:
-            h0 = g0
-            h1 = g1
-            h2 = g2
-        t0 += (sig[j, 0, 0] * h0 + sig[j, 0, 1] * h1 + sig[j, 0, 2] * h2) * rj2
-        t1 += (sig[j, 1, 0] * h0 + sig[j, 1, 1] * h1 + sig[j, 1, 2] * h2) * rj2
-        t2 += (sig[j, 2, 0] * h0 + sig[j, 2, 1] * h1 + sig[j, 2, 2] * h2) * rj2
+        t0 = (A00 + B[j, 0, 0]) * g0 + (A01 + B[j, 0, 1]) * g1 + (A02 + B[j, 0, 2]) * g2
+        t1 = (A10 + B[j, 1, 0]) * g0 + (A11 + B[j, 1, 1]) * g1 + (A12 + B[j, 1, 2]) * g2
+        t2 = (A20 + B[j, 2, 0]) * g0 + (A21 + B[j, 2, 1]) * g1 + (A22 + B[j, 2, 2]) * g2
         vx = v[i, 0] - v[j, 0]
         vy = v[i, 1] - v[j, 1]
         vz = v[i, 2] - v[j, 2]
@@ -450,7 +439,7 @@ def family():
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body, correction_body, velocity_gradient_body,
-            gradient_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
+            gradient_body, stress_term_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
             ("revolved_sdf_point", ind._revolved_sdf_point_src), ("contact_force_point", ct._contact_force_point_src),
             contact_body]
 
