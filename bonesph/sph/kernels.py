@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 __all__ = ["CUBIC", "WENDLAND_C2", "KERNEL_IDS", "SUPPORT", "cubic_w", "cubic_dwdr", "wendland_w",
-           "wendland_dwdr", "kernel_w", "kernel_dwdr", "kernel_reference"]
+           "wendland_dwdr", "kernel_w", "kernel_dwdr", "kernel_pair", "kernel_reference"]
 
 CUBIC = 0
 WENDLAND_C2 = 1
@@ -94,6 +94,31 @@ def kernel_dwdr(kind, r, h):
     if kind == WENDLAND_C2:
         return wendland_dwdr(r, h)
     return cubic_dwdr(r, h)
+
+
+def kernel_pair(kind, r, inv_h):
+    """(W, (dW/dr)/r) at distance r > 0 with inv_h = 1/h, without divisions where the
+    kernel allows (the pair loops' fast path; same values as kernel_w, kernel_dwdr/r).
+
+    Cubic: (dW/dr)/r = inv_h^5/pi (-3 + 9/4 q) for q < 1, -3/4 (2 - q)^2 inv_h^4/(pi r);
+    Wendland C2: (dW/dr)/r = -5 (21/(16 pi)) inv_h^5 (1 - q/2)^3.
+    """
+    q = r * inv_h
+    h3 = inv_h * inv_h * inv_h
+    if kind == WENDLAND_C2:
+        if q >= 2.0:
+            return 0.0 * r, 0.0 * r
+        t = 1.0 - 0.5 * q
+        t3 = t * t * t
+        s = _SIGMA_WENDLAND * h3
+        return s * t3 * t * (2.0 * q + 1.0), -5.0 * s * inv_h * inv_h * t3
+    s = _SIGMA_CUBIC * h3
+    if q < 1.0:
+        return s * (1.0 - 1.5 * q * q + 0.75 * q * q * q), s * inv_h * inv_h * (-3.0 + 2.25 * q)
+    if q < 2.0:
+        t = 2.0 - q
+        return s * 0.25 * t * t * t, -0.75 * s * inv_h * t * t / r
+    return 0.0 * r, 0.0 * r
 
 
 def kernel_reference(kind: str, r: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

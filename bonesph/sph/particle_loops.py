@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from bonesph.sph.kernels import kernel_dwdr, kernel_w
+from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
 __all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
@@ -89,8 +89,8 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, s
                 if r2 < r2max:
                     r = math.sqrt(r2)
                     jlist[p_out] = j
-                    w[p_out] = kernel_w(kernel, r, h)
-                    f = kernel_dwdr(kernel, r, h) / r
+                    wv, f = kernel_pair(kernel, r, 1.0 / h)
+                    w[p_out] = wv
                     gw[p_out, 0] = f * d0
                     gw[p_out, 1] = f * d1
                     gw[p_out, 2] = f * d2
@@ -112,6 +112,7 @@ def count_candidates_body(i, x, cstart, cj, r2max):
 
 def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw):
     """The candidates of i within the support, with W and grad_i W_ij, into its CSR row."""
+    inv_h = 1.0 / h
     p_out = start[i]
     for p in range(cstart[i], cstart[i + 1]):
         j = cj[p]
@@ -122,8 +123,8 @@ def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw
         if r2 < r2max:
             r = math.sqrt(r2)
             jlist[p_out] = j
-            w[p_out] = kernel_w(kernel, r, h)
-            f = kernel_dwdr(kernel, r, h) / r
+            wv, f = kernel_pair(kernel, r, inv_h)
+            w[p_out] = wv
             gw[p_out, 0] = f * d0
             gw[p_out, 1] = f * d1
             gw[p_out, 2] = f * d2
@@ -436,7 +437,7 @@ def family():
     from bonesph.sph import kernels as k
     from bonesph.sph import pair_physics as pp
 
-    return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr,
+    return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr, k.kernel_pair,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body, correction_body, velocity_gradient_body,
             gradient_body, stress_term_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body,

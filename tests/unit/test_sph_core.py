@@ -148,6 +148,21 @@ def test_verlet_lists_give_the_same_pairs_as_a_fresh_search():
             a = nl.j[nl.start[i]:nl.start[i + 1]]
             b = ref.j[ref.start[i]:ref.start[i + 1]]
             assert set(a.tolist()) == set(b.tolist())
-        np.testing.assert_allclose(np.sort(nl.w), np.sort(ref.w), rtol=1e-14)
+        np.testing.assert_allclose(np.sort(nl.w), np.sort(ref.w), rtol=1e-13)
         x = x + rng.uniform(-1, 1, x.shape) * 0.004  # < half the skin (0.018 mm) per move
     assert vl.rebuilds < 6  # the candidates were reused at least once
+
+
+@pytest.mark.parametrize("kind", ["cubic", "wendland_c2"])
+def test_kernel_pair_fast_path_equals_kernel_functions(kind):
+    from bonesph.sph import kernels
+    from bonesph.sph.backend import compile_family
+
+    f = compile_family([kernels.cubic_w, kernels.cubic_dwdr, kernels.wendland_w, kernels.wendland_dwdr,
+                        kernels.kernel_w, kernels.kernel_dwdr, kernels.kernel_pair])
+    kid = kernels.KERNEL_IDS[kind]
+    h = 0.17
+    for r in np.linspace(1e-3, 2.2 * h, 61):
+        w, g = f.kernel_pair(kid, r, 1.0 / h)
+        assert w == pytest.approx(f.kernel_w(kid, r, h), rel=1e-12, abs=1e-14)
+        assert g == pytest.approx(f.kernel_dwdr(kid, r, h) / r, rel=1e-12, abs=1e-14)
