@@ -13,7 +13,7 @@ from bonesph.sph.model import Loading
 from bonesph.sph.settings import SolverSettings
 from bonesph.sph.solver import initial_state, step
 from bonesph.verification.framework import CaseResult, check, register
-from bonesph.verification.setups import lattice, quasi_static_settings, single_material_model
+from bonesph.verification.setups import case_settings, lattice, quasi_static_settings, single_material_model
 
 __all__: list[str] = []
 
@@ -91,8 +91,8 @@ def p_wave_case(quick: bool) -> list[CaseResult]:
     lo = Loading(prescribed=drive, prescribed_velocity=np.array([0.0, 0.0, v0]), roller=np.arange(n),
                  roller_axes=np.array([True, True, False]))
     model = single_material_model(x, dx, module, par, loading=lo,
-                                  settings=SolverSettings(kernel_correction=True, av_alpha=0.0,
-                                                          artificial_stress_eps=0.0))
+                                  settings=case_settings(kernel_correction=True, av_alpha=0.0,
+                                                         artificial_stress_eps=0.0))
     st = initial_state(model)
     c = par.wave_speed
     stations = (3.0, 9.0)
@@ -210,7 +210,7 @@ def plate_case(quick: bool) -> list[CaseResult]:
     n_clamp = 3
     x = lattice(nl + n_clamp, nh, nh, dx, origin=(-n_clamp * dx, 0.0, 0.0))
     fixed = np.flatnonzero(x[:, 0] < 0)
-    settings = SolverSettings(kernel_correction=True, av_alpha=0.0, artificial_stress_eps=0.0)
+    settings = case_settings(kernel_correction=True, av_alpha=0.0, artificial_stress_eps=0.0)
     model = single_material_model(x, dx, module, par, settings=settings, loading=Loading(fixed=fixed))
     st = initial_state(model)
     k = 1.8751040687 / L

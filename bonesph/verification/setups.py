@@ -7,7 +7,11 @@ import numpy as np
 from bonesph.sph.model import Loading, build_model
 from bonesph.sph.settings import SolverSettings
 
-__all__ = ["lattice", "single_material_model", "quasi_static_settings"]
+__all__ = ["lattice", "single_material_model", "quasi_static_settings", "case_settings", "OVERRIDES"]
+
+#: Settings forced onto every case (benchmarks/stabilisation.py uses it to measure what
+#: each stabilisation parameter does to the verification cases). Empty by default.
+OVERRIDES: dict = {}
 
 
 def lattice(nx: int, ny: int, nz: int, dx: float, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -23,8 +27,14 @@ def single_material_model(x: np.ndarray, dx: float, module, params, *, settings:
                        settings=settings, loading=loading)
 
 
+def case_settings(**kw) -> SolverSettings:
+    """A case's settings, with :data:`OVERRIDES` applied on top."""
+    kw.update(OVERRIDES)
+    return SolverSettings(**kw)
+
+
 def quasi_static_settings(**kw) -> SolverSettings:
     """Settings for slow loading: viscosity on, kernel correction on (thin specimens)."""
     base = dict(kernel_correction=True, av_alpha=1.0, artificial_stress_eps=0.0)
     base.update(kw)
-    return SolverSettings(**base)
+    return case_settings(**base)
