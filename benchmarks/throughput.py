@@ -9,6 +9,7 @@ every loop does its full work. "Pair interactions" counts the directed pairs wit
 kernel support per step (each is evaluated in both pair passes), as in ../shared/BACKEND.md.
 
     python benchmarks/throughput.py [--sizes 10000 100000 300000] [--steps 10] [--device cpu|cuda]
+                                    [--dtype float64|float32]
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def bone_like(n_target: int, seed: int = 0, dx: float = 0.1386) -> np.ndarray:
     return (np.argwhere(keep) + 0.5) * dx
 
 
-def measure(n_target: int, steps: int, device: str) -> dict:
+def measure(n_target: int, steps: int, device: str, dtype: str = "float64") -> dict:
     from bonesph.sph.materials import softened_von_mises as svm
     from bonesph.sph.model import build_model
     from bonesph.sph.settings import SolverSettings
@@ -41,7 +42,8 @@ def measure(n_target: int, steps: int, device: str) -> dict:
     x = bone_like(n_target, dx=dx)
     n = len(x)
     par = svm.SoftenedVonMisesParams()
-    model = build_model(x, spacing_mm=dx, materials=[("bone", svm, par, np.arange(n))], settings=SolverSettings())
+    model = build_model(x, spacing_mm=dx, materials=[("bone", svm, par, np.arange(n))],
+                        settings=SolverSettings(dtype=dtype))
     st = initial_state(model)
     rng = np.random.default_rng(1)
     st.v[:] = rng.standard_normal((n, 3)) * 50.0
@@ -102,11 +104,12 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 300_000])
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
     for n in args.sizes:
-        r = measure(n, args.steps, args.device)
+        r = measure(n, args.steps, args.device, args.dtype)
         r["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
         rows.append(r)
         if not args.json:
@@ -116,7 +119,7 @@ def main() -> None:
     big = max(rows, key=lambda r: r["particles"])
     mem = big["peak_rss_mb"] * 1e6 / big["particles"]
     proj = projection(big)
-    out = {"device": args.device, "rows": rows, "bytes_per_particle_upper_bound": round(mem), "projection": proj}
+    out = {"device": args.device, "dtype": args.dtype, "rows": rows, "bytes_per_particle_upper_bound": round(mem), "projection": proj}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
