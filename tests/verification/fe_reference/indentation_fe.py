@@ -52,12 +52,13 @@ Method
   he = 0.06, 0.03, 0.015, 0.0075 mm, with hc = 0.05 mm, c = 0.3, m = 4 fixed.  F/d of the
   three finest levels is Richardson-extrapolated with the observed order
   (F = F_inf + C he^p, solved exactly for F_inf, C, p); the extrapolated value is the
-  reference when the three levels converge monotonically, otherwise the finest one.  The parameters that the family keeps
-  fixed (grading c, contact-zone size hc, angular count m, blend-zone cells) are varied one at
-  a time at he = 0.03 ("sensitivity" in the JSON); the largest relative change is added to
-  |F_finest - F_inf| / F_inf to give uncertainty_rel.  The cone force is insensitive to he
-  (no singular edge), so for the cone the finest level is the reference and uncertainty_rel
-  is the change over the last refinement plus the largest sensitivity change.
+  reference when the three levels converge monotonically, otherwise the finest one.
+  The parameters that the family keeps fixed (grading c, contact-zone size hc, angular
+  count m, blend-zone cells) are varied one at a time at he = 0.03 ("sensitivity" in the
+  JSON); the largest relative change is added to |F_finest - F_inf| / F_inf to give
+  uncertainty_rel.  The cone force is insensitive to he (no singular edge), so for the
+  cone the finest level is the reference and uncertainty_rel is the largest change over
+  the last refinement plus the largest sensitivity change.
 * Check of the whole chain: the same code on blocks 16 x 16 x 8, 32 x 32 x 16 and
   64 x 64 x 32 ("half_space_check") must tend to the Boussinesq value 2 a E / (1 - nu^2)
   as the block grows (extrapolated in 1/L).
@@ -68,9 +69,9 @@ How to run
     .venv/bin/python tests/verification/fe_reference/indentation_fe.py
 
 It writes ``indentation_fe.json`` next to itself.  ``--quick`` is a coarse smoke run (under a
-minute) that writes to the temporary directory.  The full run takes about RUNTIME minutes on
-2 cores with pypardiso (``wall_s`` in the JSON), peak memory about PEAKGB GB; one solve is at
-most about 200k unknowns.
+minute) that writes to the temporary directory.  The full run takes about 14 minutes on
+2 cores with pypardiso (``wall_s`` in the JSON), peak memory about 5 GB; one solve is at
+most about 230k unknowns.
 """
 
 from __future__ import annotations
@@ -580,8 +581,10 @@ def main(argv=None) -> int:
                             F_over_d=row["flat_punch_F_over_d"],
                             ratio_to_half_space=row["flat_punch_F_over_d"]
                             / half_space_punch_stiffness()))
-    hs_ext = (richardson([r["depth_mm"] for r in hs_rows],
-                         [r["ratio_to_half_space"] for r in hs_rows]) if len(hs_rows) >= 3 else None)
+    hs_ext = None
+    if len(hs_rows) >= 3:
+        hs_ext = richardson([r["depth_mm"] for r in hs_rows],
+                            [r["ratio_to_half_space"] for r in hs_rows])
 
     hs_cone = [half_space_cone(d) for d in CONE_DEPTHS]
     result = {
