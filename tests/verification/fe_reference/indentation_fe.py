@@ -44,8 +44,9 @@ Method
   scikit-fem's ``linear_elasticity`` form in ``tests/verification/test_fe_reference.py``
   and by an exact uniaxial-strain patch test.
 * Linear systems: MKL PARDISO (``pypardiso``, symmetric positive definite mode) when it is
-  installed, otherwise SciPy's SuperLU (same answers, several times slower and about
-  twice the memory).
+  installed, otherwise SciPy's SuperLU.  SuperLU gives the same answers but is only
+  practical for ``--quick`` and the tests: at 100k unknowns it already needs ~7x the time
+  and ~2x the memory of PARDISO, so the full run needs pypardiso.
 * Convergence: the only singularity that matters is the flat-punch edge (stress ~ rho^-1/2,
   so the force error decays only ~ he^1).  The reference family therefore halves he, the
   element size at the punch edge (radially and through the thickness at the top face),
