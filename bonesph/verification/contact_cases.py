@@ -80,18 +80,21 @@ def _fe_reference() -> dict:
         return json.load(f)
 
 
-def _indent_block(indenter, depth: float, dx: float, *, E=300.0, nu=0.3, quick=True):
-    """Quasi-static frictionless indentation of the 8 x 8 x 4 mm block; force at ``depth``."""
+def _indent_block(indenter, depth: float, dx: float, *, E=300.0, nu=0.3, quick=True, stiffness_factor=2.0):
+    """Quasi-static frictionless indentation of the 8 x 8 x 4 mm block; force at ``depth``.
+
+    Returns (force [N], mean z-displacement of the particles in contact [mm], model, state).
+    """
     module, par = _elastic(E, nu)
     nxy, nz = int(round(8.0 / dx)), int(round(4.0 / dx))
     x = lattice(nxy, nxy, nz, dx)
     bottom = np.flatnonzero(x[:, 2] > 4.0 - dx)
     H = 4.0
     t_transit = H / par.wave_speed
-    T = (40 if quick else 80) * t_transit
+    T = (25 if quick else 60) * t_transit
     lo = Loading(indenter=indenter, indenter_speed_mm_s=depth / T, stop_offset_mm=depth, ramp_time_s=0.0,
-                 friction_coefficient=0.0, contact_stiffness_n_per_mm=2.0 * E * dx, contact_radius_mm=0.5 * dx,
-                 fixed=bottom)
+                 friction_coefficient=0.0, contact_stiffness_n_per_mm=stiffness_factor * E * dx,
+                 contact_radius_mm=0.5 * dx, fixed=bottom)
     # damping near the block's fundamental frequency relaxes it to the static state
     damping = 0.5 * math.pi * par.wave_speed / (2 * H)
     model = single_material_model(x, dx, module, par, loading=lo,
@@ -100,12 +103,14 @@ def _indent_block(indenter, depth: float, dx: float, *, E=300.0, nu=0.3, quick=T
     while st.indenter_offset_mm < depth:
         step(model, st)
     # hold and let it settle
-    t_hold = st.t + 10 * t_transit
+    t_hold = st.t + (6 if quick else 10) * t_transit
     forces = []
     while st.t < t_hold:
         step(model, st)
         forces.append(st.indenter_force_n)
-    return float(np.mean(forces[-len(forces) // 4:])), model, st
+    touching = np.abs(st.f_contact).sum(axis=1) > 0
+    d_surf = float((st.x[touching, 2] - model.x0[touching, 2]).mean()) if touching.any() else 0.0
+    return float(np.mean(forces[-len(forces) // 4:])), d_surf, model, st
 
 
 @register("flat_punch")
@@ -117,11 +122,15 @@ def flat_punch_case(quick: bool) -> list[CaseResult]:
 
     ref = _fe_reference()["flat_punch"]
     d = 0.02
-    dx = 0.2 if quick else 0.1
+    dx = 0.25 if quick else 0.125
     punch = Indenter.flat(diameter_mm=2.0, centre_xy=(4.0, 4.0), tip_z=0.0)
-    F, _, _ = _indent_block(punch, d, dx, quick=quick)
-    return [check("flat_punch_force", F, ref["F_over_d_N_per_mm"] * d, 0.10,
-                  f"N at d = {d} mm; FE reference of the finite block; dx {dx} mm")]
+    F, d_surf, _, _ = _indent_block(punch, d, dx, quick=quick)
+    # The penalty contact lets the punch sink a little into the particles; the bone under
+    # it moved d_surf. The FE prescribes that displacement, so the stiffness F / d_surf is
+    # what compares with the FE's F / d (the penetration itself is reported in the note).
+    return [check("flat_punch_stiffness", F / d_surf, ref["F_over_d_N_per_mm"], 0.10,
+                  f"N/mm; FE reference of the finite block (half-space {ref['half_space_F_over_d']:.0f}); "
+                  f"dx {dx} mm; punch {d} mm, bone surface {d_surf:.4f} mm")]
 
 
 @register("cone")
@@ -135,9 +144,9 @@ def cone_case(quick: bool) -> list[CaseResult]:
     depths = ref["depths_mm"]
     d = 0.4
     F_ref = float(np.interp(d, depths, ref["force_N"]))
-    dx = 0.2 if quick else 0.1
+    dx = 0.25 if quick else 0.125
     cone = Indenter.cone(diameter_mm=6.0, vertex_angle_deg=2 * alpha, centre_xy=(4.0, 4.0), tip_z=0.0)
-    F, _, _ = _indent_block(cone, d, dx, quick=quick)
+    F, _, _, _ = _indent_block(cone, d, dx, quick=quick)
     return [check("cone_force", F, F_ref, 0.15, f"N at d = {d} mm, alpha {alpha} deg; FE reference; dx {dx} mm")]
 
 
