@@ -12,9 +12,9 @@ import pytest
 from bonesph.verification.framework import run_cases
 
 KNOWN_GAPS = {
-    # Cantilever bending at 5 particles through the thickness: the period comes out 19 %
+    # Cantilever bending at 5 particles through the thickness: the period comes out 17.6 %
     # long (12 % at 8 particles, converging about like 1/n); the issue asks for 5 %.
-    "oscillating_plate": "period 19 % long at 5 particles/thickness (12 % at 8): open, see issue 3 notes",
+    "oscillating_plate": "period 17.6 % long at 5 particles/thickness (12 % at 8): open, see issue 3 notes",
 }
 
 
