@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonesph.errors import InputError
+from bonesph.sph.materials.loops import MaterialLoops
 
 __all__ = [
     "ElasticParams",
@@ -225,80 +226,14 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
     return 0.0
 
 
-# --- compiled versions, built on first use -------------------------------------------
+# --- compiled versions, built on first use (bonesph.sph.materials.loops) -----------
 
-_prange = range  # numba.prange once the kernel is built (numba reads it at compile time)
-_point = None  # the compiled stress_update_point, called by _update_range_loop
-_range_kernel = None
-_range_kernel_serial = None
-
-
-def compiled_point():
-    """``numba.njit(inline='never', cache=True)(stress_update_point)``, built once."""
-    global _point
-    if _point is None:
-        import numba
-
-        _point = numba.njit(inline="never", cache=True)(stress_update_point)
-    return _point
-
-
-def _update_range_loop(sig, D, Wsp, dt, state, p, idx, diss):
-    total = 0.0
-    for j in _prange(idx.shape[0]):
-        i = idx[j]
-        d = _point(sig[i], D[i], Wsp[i], dt, state[i], p)
-        diss[i] = d
-        total += d
-    return total
-
-
-def _kernel(parallel: bool = True):
-    """The compiled loop: parallel (prange) or, for small index sets, serial."""
-    global _range_kernel, _range_kernel_serial, _prange
-    if _range_kernel is None:
-        import types
-
-        import numba
-
-        compiled_point()
-        _prange = numba.prange
-        _range_kernel = numba.njit(parallel=True, cache=True)(_update_range_loop)
-        g = dict(_update_range_loop.__globals__, _prange=range)
-        serial = types.FunctionType(_update_range_loop.__code__, g, "_update_range_loop_serial")
-        serial.__qualname__ = "_update_range_loop_serial"
-        _range_kernel_serial = numba.njit(cache=True)(serial)
-    return _range_kernel if parallel else _range_kernel_serial
-
-
-def update_range(sig, D, Wsp, dt, state, p, idx, diss) -> float:
-    """Apply :func:`stress_update_point` to the particles ``idx``, in parallel (numba).
-
-    Args:
-        sig: stresses of all particles [MPa], shape (n, 3, 3), updated in place at idx.
-        D: rates of deformation [1/s], shape (n, 3, 3).
-        Wsp: spins [1/s], shape (n, 3, 3).
-        dt: time step [s].
-        state: internal variables, shape (n, N_STATE), updated in place at idx.
-        p: packed parameters of this material, see :func:`pack`.
-        idx: the particles of this material, int64 shape (m,), each in [0, n) (not
-            checked in the loop).
-        diss: output, per-particle dissipation of the step per unit volume
-            [MPa = mJ/mm^3], shape (n,); written at idx only.
-
-    Returns:
-        The sum of ``diss[idx]`` [MPa]; weight by particle volumes for an energy.
-    """
-    n = sig.shape[0]
-    if sig.shape != (n, 3, 3) or D.shape != sig.shape or Wsp.shape != sig.shape:
-        raise ValueError(f"sig, D, Wsp must all have shape (n, 3, 3); got {sig.shape}, "
-                         f"{D.shape}, {Wsp.shape}")
-    if state.ndim != 2 or state.shape[0] != n or state.shape[1] < N_STATE or diss.shape != (n,):
-        raise ValueError(f"state must be (n, >={N_STATE}) and diss (n,); got {state.shape}, "
-                         f"{diss.shape}")
-    from bonesph.sph.backend import SERIAL_BELOW
-
-    return _kernel(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss)
+_LOOPS = MaterialLoops(stress_update_point, N_STATE, "elastic")
+#: ``numba.njit(inline='never', cache=True)(stress_update_point)``, built once.
+compiled_point = _LOOPS.compiled_point
+#: Apply :func:`stress_update_point` to the particles ``idx`` in place (parallel numba
+#: loop; serial for small index sets). Returns the sum of ``diss[idx]`` [MPa].
+update_range = _LOOPS.update_range
 
 
 # --- NumPy reference ----------------------------------------------------------------

@@ -1,0 +1,92 @@
+"""The compiled per-material loop, shared by every material module.
+
+Each material provides one single-source ``stress_update_point``; :class:`MaterialLoops`
+compiles it (numba.njit, cached on disk) and the loop that applies it to that material's
+particles, in a parallel (prange) and a serial version (small index sets, see
+:data:`bonesph.sph.backend.SERIAL_BELOW`). Nothing is compiled, and numba is not
+imported, until first use.
+"""
+
+from __future__ import annotations
+
+import types
+
+__all__ = ["MaterialLoops"]
+
+
+def _update_range_loop(sig, D, Wsp, dt, state, p, idx, diss):
+    # ``_point`` (the compiled stress update) and ``_prange`` are bound per material and
+    # per variant by MaterialLoops (globals of the clone numba compiles)
+    total = 0.0
+    for j in _prange(idx.shape[0]):  # noqa: F821
+        i = idx[j]
+        d = _point(sig[i], D[i], Wsp[i], dt, state[i], p)  # noqa: F821
+        diss[i] = d
+        total += d
+    return total
+
+
+class MaterialLoops:
+    """Compiled versions of one material's ``stress_update_point``.
+
+    Args:
+        point: the material's single-source point function.
+        n_state: its internal variables per particle.
+        name: a short name (distinct per material: it names the cached loops).
+    """
+
+    def __init__(self, point, n_state: int, name: str) -> None:
+        self.point = point
+        self.n_state = n_state
+        self.name = name
+        self._compiled_point = None
+        self._loops: dict[bool, object] = {}
+
+    def compiled_point(self):
+        """``numba.njit(inline='never', cache=True)(point)``, built once."""
+        if self._compiled_point is None:
+            import numba
+
+            self._compiled_point = numba.njit(inline="never", cache=True)(self.point)
+        return self._compiled_point
+
+    def _loop(self, parallel: bool):
+        if parallel not in self._loops:
+            import numba
+
+            g = dict(_update_range_loop.__globals__, _point=self.compiled_point(),
+                     _prange=numba.prange if parallel else range)
+            qual = f"update_range_{self.name}_{'parallel' if parallel else 'serial'}"
+            fn = types.FunctionType(_update_range_loop.__code__, g, qual)
+            fn.__qualname__ = qual
+            self._loops[parallel] = numba.njit(parallel=parallel, cache=True)(fn)
+        return self._loops[parallel]
+
+    def update_range(self, sig, D, Wsp, dt, state, p, idx, diss) -> float:
+        """Apply the point function to the particles ``idx`` (in place).
+
+        Args:
+            sig: stresses of all particles [MPa], shape (n, 3, 3), updated at idx.
+            D: rates of deformation [1/s], shape (n, 3, 3).
+            Wsp: spins [1/s], shape (n, 3, 3).
+            dt: time step [s].
+            state: internal variables, shape (n, >= n_state), updated at idx.
+            p: packed parameters of the material.
+            idx: the particles of this material, int64 shape (m,), each in [0, n) (not
+                checked in the loop).
+            diss: output, per-particle dissipation of the step per unit volume
+                [MPa = mJ/mm^3], shape (n,); written at idx only.
+
+        Returns:
+            The sum of ``diss[idx]`` [MPa]; weight by particle volumes for an energy [mJ].
+        """
+        from bonesph.sph.backend import SERIAL_BELOW
+
+        n = sig.shape[0]
+        if sig.shape != (n, 3, 3) or D.shape != sig.shape or Wsp.shape != sig.shape:
+            raise ValueError(f"sig, D, Wsp must all have shape (n, 3, 3); got {sig.shape}, "
+                             f"{D.shape}, {Wsp.shape}")
+        if state.ndim != 2 or state.shape[0] != n or state.shape[1] < self.n_state or diss.shape != (n,):
+            raise ValueError(f"state must be (n, >={self.n_state}) and diss (n,); got {state.shape}, "
+                             f"{diss.shape}")
+        return self._loop(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss)
