@@ -33,6 +33,8 @@ artificial_stress_body = _F.artificial_stress_body
 xsph_body = _F.xsph_body
 contact_body = _F.contact_body
 split_body = _F.split_body
+kick_body = _F.kick_body
+drift_body = _F.drift_body
 stress_power_body = _F.stress_power_body
 
 
@@ -191,3 +193,17 @@ def stress_power(sig, D, m, rho, diss, p1, pd):
     """Stress power and plastic dissipation with the updated volumes (stress_power_body)."""
     for i in nb.prange(sig.shape[0]):
         stress_power_body(i, sig, D, m, rho, diss, p1, pd)
+
+
+@_TwoWay
+def kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+    """Leapfrog kick with constraints and the per-particle energy parts (kick_body)."""
+    for i in nb.prange(v.shape[0]):
+        kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres)
+
+
+@_TwoWay
+def drift(x, v, dt):
+    """x += dt v (drift_body)."""
+    for i in nb.prange(x.shape[0]):
+        drift_body(i, x, v, dt)

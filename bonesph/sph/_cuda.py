@@ -25,6 +25,8 @@ stress_term_body = _F.stress_term_body
 artificial_stress_body = _F.artificial_stress_body
 contact_body = _F.contact_body
 split_body = _F.split_body
+kick_body = _F.kick_body
+drift_body = _F.drift_body
 stress_power_body = _F.stress_power_body
 
 THREADS = 128
@@ -139,43 +141,16 @@ def k_contact(x, v, acc, mass, dt, ivz, offset, params, contact_radius, stiffnes
 
 @cuda.jit
 def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
-    """Kick with the kinematic constraints; per-particle energy parts:
-    e_parts[:, i] = (contact work rate, damping dissipation rate, kinetic, indenter work
-    rate, prescribed work rate) with the mean velocity of the step (rows contiguous, for
-    the device reductions)."""
     i = cuda.grid(1)
     if i < v.shape[0]:
-        for a in range(3):
-            vo = v[i, a]
-            vn = vo + dt * acc[i, a]
-            fr = 0.0
-            if fixed[i] != 0 or roller[i, a] != 0:
-                vn = 0.0
-            if pres_flag[i] != 0:
-                fr = mass[i] * (pres_v[i, a] - vn) / dt
-                vn = pres_v[i, a]
-            vbar = 0.5 * (vo + vn)
-            v[i, a] = vn
-            f_pres[i, a] = fr
-            if a == 0:
-                e_parts[0, i] = f_contact[i, a] * vbar
-                e_parts[1, i] = damping * mass[i] * vo * vbar
-                e_parts[2, i] = 0.5 * mass[i] * vn * vn
-                e_parts[4, i] = fr * vbar
-            else:
-                e_parts[0, i] += f_contact[i, a] * vbar
-                e_parts[1, i] += damping * mass[i] * vo * vbar
-                e_parts[2, i] += 0.5 * mass[i] * vn * vn
-                e_parts[4, i] += fr * vbar
-        e_parts[3, i] = f_contact[i, 2] * ivz
+        kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres)
 
 
 @cuda.jit
 def k_drift(x, v, dt):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        for a in range(3):
-            x[i, a] += dt * v[i, a]
+        drift_body(i, x, v, dt)
 
 
 @cuda.jit

@@ -24,7 +24,7 @@ from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, monaghan_viscosity
 
 __all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
-           "artificial_stress_body", "xsph_body", "split_body", "stress_power_body", "contact_body", "family"]
+           "artificial_stress_body", "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "contact_body", "family"]
 
 
 def cell_coords(x, lo, cell_size, ncell, i):
@@ -390,6 +390,46 @@ def stress_power_body(i, sig, D, m, rho, diss, p1, pd):
     pd[i] = vol * diss[i]
 
 
+def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+    """Leapfrog kick of particle i with its kinematic constraints (fixed, roller
+    components, prescribed velocity), and the work of the forces of a^n over the step
+    with the mean velocity vbar = (v_old + v_new)/2, into e_parts[:, i]:
+    (contact work rate, damping dissipation rate, kinetic energy, indenter work rate,
+    prescribed-velocity work rate). f_pres[i] is the force holding a prescribed velocity,
+    m (v_p - v_free)/dt [N]."""
+    e0 = 0.0 * dt
+    e1 = 0.0 * dt
+    e2 = 0.0 * dt
+    e4 = 0.0 * dt
+    for a in range(3):
+        vo = v[i, a]
+        vn = vo + dt * acc[i, a]
+        fr = 0.0 * dt
+        if fixed[i] != 0 or roller[i, a] != 0:
+            vn = 0.0 * vo
+        if pres_flag[i] != 0:
+            fr = mass[i] * (pres_v[i, a] - vn) / dt
+            vn = pres_v[i, a]
+        vbar = 0.5 * (vo + vn)
+        v[i, a] = vn
+        f_pres[i, a] = fr
+        e0 += f_contact[i, a] * vbar
+        e1 += damping * mass[i] * vo * vbar
+        e2 += 0.5 * mass[i] * vn * vn
+        e4 += fr * vbar
+    e_parts[0, i] = e0
+    e_parts[1, i] = e1
+    e_parts[2, i] = e2
+    e_parts[3, i] = f_contact[i, 2] * ivz
+    e_parts[4, i] = e4
+
+
+def drift_body(i, x, v, dt):
+    """x_i += dt v_i."""
+    for a in range(3):
+        x[i, a] += dt * v[i, a]
+
+
 def xsph_body(i, v, m, rho, start, jlist, w, eps, dv):
     """XSPH velocity correction of particle i [mm/s]."""
     s0 = 0.0 * v[i, 0]
@@ -440,7 +480,7 @@ def family():
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr, k.kernel_pair,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body, correction_body, velocity_gradient_body,
-            gradient_body, stress_term_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
+            gradient_body, stress_term_body, forces_body, artificial_stress_body, xsph_body, split_body, stress_power_body, kick_body, drift_body,
             ("revolved_sdf_point", ind._revolved_sdf_point_src), ("contact_force_point", ct._contact_force_point_src),
             contact_body]
 

@@ -203,45 +203,56 @@ class _Work:
         self.k = _cpu
 
     def kick_drift(self, st: State, dt: float) -> None:
+        """Kick (with constraints and the energy of the forces of a^n), then drift."""
         m = self.m
-        v_old = st.v.copy()
-        st.v += dt * st.acc
         lo = m.loading
-        if lo.fixed.size:
-            st.v[lo.fixed] = 0.0
-        if lo.roller.size:
-            vr = st.v[lo.roller]
-            vr[np.broadcast_to(lo.roller_axes, vr.shape)] = 0.0
-            st.v[lo.roller] = vr
-        if lo.prescribed.size:
-            # reaction force that holds the prescribed velocity: m (v_p - v_free) / dt
-            v_free = st.v[lo.prescribed].copy()
-            st.v[lo.prescribed] = lo.prescribed_velocity
-            f_r = m.mass[lo.prescribed, None] * (st.v[lo.prescribed] - v_free) / dt
-            st.prescribed_force_n = f_r.sum(axis=0, dtype=np.float64)
-            vbar = 0.5 * (v_old[lo.prescribed] + st.v[lo.prescribed])
-            st.energy["external_work"] += float(np.sum(f_r * vbar)) * dt
-        vbar = 0.5 * (v_old + st.v)
-        # work of the forces that produced a^n, with the mean velocity at t^n
-        if m.loading.indenter is not None:
-            st.energy["contact_work"] += float(np.sum(st.f_contact * vbar)) * dt
-            v_ind = np.array([0.0, 0.0, st.indenter_speed])
+        fixed, roller, pres, pres_v = self._constraints()
+        n = m.n
+        e_parts = np.empty((5, n))
+        f_pres = np.empty((n, 3))
+        self.k.kick(st.v, st.acc, dt, m.mass, fixed, roller, pres, pres_v, st.f_contact, st.indenter_speed,
+                    m.settings.damping_per_s, e_parts, f_pres)
+        ep = e_parts.sum(axis=1)
+        e = st.energy
+        if lo.indenter is not None:
+            e["contact_work"] += float(ep[0]) * dt
             # the indenter's work on the particles: (sum of contact forces) . v_indenter
-            st.energy["external_work"] += float(st.f_contact.sum(axis=0) @ v_ind) * dt
-        if m.settings.damping_per_s > 0:
-            st.energy["damping_dissipation"] += float(m.settings.damping_per_s
-                                                      * np.sum(m.mass[:, None] * v_old * vbar)) * dt
-        st.energy["kinetic"] = 0.5 * float(np.sum(m.mass[:, None] * st.v.astype(np.float64) ** 2))
+            e["external_work"] += float(ep[3]) * dt
+        e["damping_dissipation"] += float(ep[1]) * dt
+        e["kinetic"] = float(ep[2])
+        if lo.prescribed.size:
+            e["external_work"] += float(ep[4]) * dt
+            st.prescribed_force_n = f_pres[lo.prescribed].sum(axis=0)
         if m.settings.xsph_eps > 0:
             nl = _neighbours(m, st)
             dv = np.empty_like(st.v)
             self.k.xsph_correction(st.v, m.mass, st.rho, nl.start, nl.j, nl.w, m.settings.xsph_eps, dv)
             st.x += dt * (st.v + dv)
         else:
-            st.x += dt * st.v
-        if m.loading.indenter is not None:
+            self.k.drift(st.x, st.v, dt)
+        if lo.indenter is not None:
             st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
             st.indenter_offset_mm += dt * st.indenter_speed
+
+    def _constraints(self):
+        """Per-particle constraint arrays (fixed, roller mask, prescribed flag and velocity)."""
+        c = getattr(self.m, "_constraint_cache", None)
+        if c is None:
+            m, lo = self.m, self.m.loading
+            n = m.n
+            fixed = np.zeros(n, np.int8)
+            fixed[lo.fixed] = 1
+            roller = np.zeros((n, 3), np.int8)
+            if lo.roller.size:
+                roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
+            pres = np.zeros(n, np.int8)
+            pres_v = np.zeros((n, 3))
+            if lo.prescribed.size:
+                pres[lo.prescribed] = 1
+                pres_v[lo.prescribed] = lo.prescribed_velocity
+            c = (fixed, roller, pres, pres_v)
+            object.__setattr__(m, "_constraint_cache", c)
+        return c
 
     def update_stress(self, st: State, nl, dt: float) -> None:
         m = self.m
