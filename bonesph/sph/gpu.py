@@ -52,17 +52,9 @@ class GpuSolver:
         d = cuda.to_device
         self.mass = d(model.mass)
         self.c_sound = d(model.c_sound)
-        lo = model.loading
-        fixed = np.zeros(n, np.int8)
-        fixed[lo.fixed] = 1
-        roller = np.zeros((n, 3), np.int8)
-        if lo.roller.size:
-            roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
-        pres = np.zeros(n, np.int8)
-        pres_v = np.zeros((n, 3))
-        if lo.prescribed.size:
-            pres[lo.prescribed] = 1
-            pres_v[lo.prescribed] = lo.prescribed_velocity
+        from bonesph.sph.solver import constraint_arrays
+
+        fixed, roller, pres, pres_v = constraint_arrays(model)
         self.fixed, self.roller, self.pres, self.pres_v = d(fixed), d(roller), d(pres), d(pres_v)
         self.mats = [(b.module, d(np.ascontiguousarray(b.packed)), d(b.idx)) for b in model.materials]
         self.params = d(np.ascontiguousarray(ind.pack(), dtype=np.float64)) if ind is not None else None

@@ -182,6 +182,29 @@ def energy_balance(state: State) -> dict:
     return e
 
 
+def constraint_arrays(model: Model):
+    """Per-particle constraint arrays of the loading (built once per model, shared by the
+    CPU and GPU kicks): fixed flag (n,) int8, roller mask (n, 3) int8, prescribed flag
+    (n,) int8, prescribed velocity (n, 3) [mm/s]."""
+    c = getattr(model, "_constraint_cache", None)
+    if c is None:
+        lo = model.loading
+        n = model.n
+        fixed = np.zeros(n, np.int8)
+        fixed[lo.fixed] = 1
+        roller = np.zeros((n, 3), np.int8)
+        if lo.roller.size:
+            roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
+        pres = np.zeros(n, np.int8)
+        pres_v = np.zeros((n, 3))
+        if lo.prescribed.size:
+            pres[lo.prescribed] = 1
+            pres_v[lo.prescribed] = lo.prescribed_velocity
+        c = (fixed, roller, pres, pres_v)
+        object.__setattr__(model, "_constraint_cache", c)
+    return c
+
+
 def _neighbours(model: Model, state: State):
     """The pairs of the state's positions, from its Verlet lists (made on first use)."""
     from bonesph.sph.kernels import KERNEL_IDS
@@ -235,24 +258,7 @@ class _Work:
             st.indenter_offset_mm += dt * st.indenter_speed
 
     def _constraints(self):
-        """Per-particle constraint arrays (fixed, roller mask, prescribed flag and velocity)."""
-        c = getattr(self.m, "_constraint_cache", None)
-        if c is None:
-            m, lo = self.m, self.m.loading
-            n = m.n
-            fixed = np.zeros(n, np.int8)
-            fixed[lo.fixed] = 1
-            roller = np.zeros((n, 3), np.int8)
-            if lo.roller.size:
-                roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
-            pres = np.zeros(n, np.int8)
-            pres_v = np.zeros((n, 3))
-            if lo.prescribed.size:
-                pres[lo.prescribed] = 1
-                pres_v[lo.prescribed] = lo.prescribed_velocity
-            c = (fixed, roller, pres, pres_v)
-            object.__setattr__(m, "_constraint_cache", c)
-        return c
+        return constraint_arrays(self.m)
 
     def update_stress(self, st: State, nl, dt: float) -> None:
         m = self.m
