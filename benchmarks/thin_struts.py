@@ -11,43 +11,20 @@ per unit logarithmic strain of the gauge length; the exact answer is E for every
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
 from bonesph.sph.materials import elastic
-from bonesph.sph.model import Loading
-from bonesph.sph.solver import initial_state, step
-from bonesph.verification.setups import lattice, quasi_static_settings, single_material_model
+from bonesph.verification.setups import compress_between_platens, quasi_static_settings
 
 
 def apparent_modulus(w: int, correction: bool, nz: int = 12, dx: float = 0.1) -> float:
     par = elastic.ElasticParams(youngs_modulus_mpa=300.0, poisson_ratio=0.3, density_t_per_mm3=1.9e-9)
-    x = lattice(w, w, nz, dx)
-    H = nz * dx
-    top = np.flatnonzero(x[:, 2] < dx)
-    bottom = np.flatnonzero(x[:, 2] > H - dx)
-    T = 80 * H / par.wave_speed
     eps_end = 0.005
-    lo = Loading(prescribed=top, prescribed_velocity=np.array([0.0, 0.0, eps_end * H / T]), roller=bottom,
-                 roller_axes=np.array([False, False, True]))
-    model = single_material_model(x, dx, elastic, par, loading=lo,
-                                  settings=quasi_static_settings(kernel_correction=correction))
-    st = initial_state(model)
-    xs = model.x0
-    g_top = np.flatnonzero(np.abs(xs[:, 2] - 2.5 * dx) < 1e-9)
-    g_bot = np.flatnonzero(np.abs(xs[:, 2] - (H - 2.5 * dx)) < 1e-9)
-    l0 = float(xs[g_bot, 2].mean() - xs[g_top, 2].mean())
-    eps, sig = [], []
-    while st.t < T:
-        step(model, st)
-        if st.step % 10 == 0:
-            ell = float(st.x[g_bot, 2].mean() - st.x[g_top, 2].mean())
-            eps.append(-math.log(ell / l0))
-            sig.append(float(st.prescribed_force_n[2]) / (w * dx) ** 2)
-    eps, sig = np.array(eps), np.array(sig)
+    eps, sig = compress_between_platens(elastic, par, nxy=w, nz=nz, dx=dx, eps_end=eps_end, transits=80,
+                                        settings=quasi_static_settings(kernel_correction=correction))
     sel = eps > 0.3 * eps_end
     return float(np.polyfit(eps[sel], sig[sel], 1)[0])
 

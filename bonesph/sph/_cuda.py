@@ -17,8 +17,6 @@ from bonesph.sph.backend import compile_family
 _F = compile_family(_pl.family(), target="cuda")
 count_body = _F.count_body
 fill_body = _F.fill_body
-correction_body = _F.correction_body
-velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
 gradient_body = _F.gradient_body
 stress_term_body = _F.stress_term_body
@@ -72,24 +70,6 @@ def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, 
     i = cuda.grid(1)
     if i < x.shape[0]:
         fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw)
-
-
-@cuda.jit
-def k_correction(x, m, rho, start, jlist, gw, det_min, C, active):
-    i = cuda.grid(1)
-    if i < x.shape[0]:
-        Mt = cuda.local.array((3, 3), float64)
-        out = cuda.local.array((3, 3), float64)
-        S = cuda.local.array((3, 3), float64)
-        Q = cuda.local.array((3, 3), float64)
-        correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q)
-
-
-@cuda.jit
-def k_velocity_gradient(v, m, rho, start, jlist, gw, C, use_correction, L):
-    i = cuda.grid(1)
-    if i < v.shape[0]:
-        velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
 
 
 @cuda.jit

@@ -14,12 +14,10 @@ Neighbour search: cell ids, counting and placement on the device; the two prefix
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from bonesph.sph.model import Model, State
-from bonesph.sph.solver import SolverError
+from bonesph.sph.solver import SolverError, book_kick, stable_step_for
 
 __all__ = ["GpuSolver"]
 
@@ -118,14 +116,10 @@ class GpuSolver:
 
     # ------------------------------------------------------------------ one step
     def stable_dt(self) -> float:
-        m = self.m
+        """The stable step for the device velocities (solver.stable_step_for)."""
         v = self.v.copy_to_host()
         vmax = float(np.sqrt((v**2).sum(axis=1).max())) if self.n else 0.0
-        dt = m.settings.cfl * m.h / (float(m.c_sound.max()) + vmax)
-        kc = m.loading.contact_stiffness_n_per_mm
-        if m.loading.indenter is not None and kc > 0:
-            dt = min(dt, m.settings.cfl * math.sqrt(float(m.mass.min()) / kc))
-        return dt
+        return stable_step_for(self.m, vmax)
 
     def step(self, dt: float | None = None) -> None:
         """One leapfrog step, as :func:`bonesph.sph.solver.step`."""
@@ -141,16 +135,8 @@ class GpuSolver:
         # kick (energy of the forces of a^n with the step's mean velocity) and drift
         k.k_kick[bl, k.THREADS](self.v, self.acc, dt, self.mass, self.fixed, self.roller, self.pres, self.pres_v,
                                 self.f_contact, st.indenter_speed, s.damping_per_s, self.e_parts, self.f_pres)
-        ep = [float(k.device_sum(self.e_parts[r])) for r in range(5)]
+        book_kick(m, st, [k.device_sum(self.e_parts[r]) for r in range(5)], dt, self.f_pres.copy_to_host)
         e = st.energy
-        if lo.indenter is not None:
-            e["contact_work"] += float(ep[0]) * dt
-            e["external_work"] += float(ep[3]) * dt
-        e["damping_dissipation"] += float(ep[1]) * dt
-        e["kinetic"] = float(ep[2])
-        if lo.prescribed.size:
-            e["external_work"] += float(ep[4]) * dt
-            st.prescribed_force_n = self.f_pres.copy_to_host()[lo.prescribed].sum(axis=0)
         k.k_drift[bl, k.THREADS](self.x, self.v, dt)
         if lo.indenter is not None:
             st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)

@@ -65,7 +65,8 @@ def initial_state(model: Model) -> State:
     st = State(x=model.x0.astype(dt_type).copy(), v=np.zeros((n, 3), dt_type), rho=model.rho0.astype(dt_type).copy(),
                sig=np.zeros((n, 3, 3), dt_type), mat=np.zeros((n, model.n_state), dt_type),
                acc=np.zeros((n, 3), dt_type), f_contact=np.zeros((n, 3)))
-    _Work(model).forces(st, _neighbours(model, st), 0.0)
+    nl = st.cache["pairs"] = _neighbours(model, st)
+    _Work(model).forces(st, nl, 0.0)
     return st
 
 
@@ -75,13 +76,42 @@ def stable_time_step(model: Model, state: State) -> float:
     The penalty spring k on the lightest particle m has period 2 pi sqrt(m/k); the
     step is kept below 0.3 sqrt(m/k) (a tenth of a period at cfl = 0.3).
     """
-    s = model.settings
     vmax = float(np.sqrt((state.v.astype(np.float64) ** 2).sum(axis=1).max())) if model.n else 0.0
+    return stable_step_for(model, vmax)
+
+
+def stable_step_for(model: Model, vmax: float) -> float:
+    """The stable step of :func:`stable_time_step` for a largest particle speed vmax
+    [mm/s] (shared by the CPU and GPU paths)."""
+    s = model.settings
     dt = s.cfl * model.h / (float(model.c_sound.max()) + vmax)
     k = model.loading.contact_stiffness_n_per_mm
     if model.loading.indenter is not None and k > 0:
         dt = min(dt, s.cfl * math.sqrt(float(model.mass.min()) / k))
     return dt
+
+
+def book_kick(model: Model, state: State, parts, dt: float, prescribed_force) -> None:
+    """Book the kick's energy parts (sums of kick_body's e_parts rows) in the ledger and
+    the force holding the prescribed velocities (shared by the CPU and GPU paths).
+
+    Args:
+        parts: the five sums (contact work rate, damping dissipation rate, kinetic
+            energy, indenter work rate, prescribed work rate).
+        prescribed_force: callable returning the (n, 3) per-particle holding forces
+            (only called when there are prescribed particles).
+    """
+    lo = model.loading
+    e = state.energy
+    if lo.indenter is not None:
+        e["contact_work"] += float(parts[0]) * dt
+        # the indenter's work on the particles: (sum of contact forces) . v_indenter
+        e["external_work"] += float(parts[3]) * dt
+    e["damping_dissipation"] += float(parts[1]) * dt
+    e["kinetic"] = float(parts[2])
+    if lo.prescribed.size:
+        e["external_work"] += float(parts[4]) * dt
+        state.prescribed_force_n = prescribed_force()[lo.prescribed].sum(axis=0)
 
 
 def step(model: Model, state: State, dt: float | None = None) -> State:
@@ -105,7 +135,7 @@ def step(model: Model, state: State, dt: float | None = None) -> State:
                           "(CFL on the wave speed and the contact spring); lower it or leave it automatic")
     w = _Work(model)
     w.kick_drift(state, dt)
-    nl = _neighbours(model, state)
+    nl = state.cache["pairs"] = _neighbours(model, state)
     w.update_stress(state, nl, dt)
     w.forces(state, nl, dt)
     state.t += dt
@@ -229,25 +259,16 @@ class _Work:
         """Kick (with constraints and the energy of the forces of a^n), then drift."""
         m = self.m
         lo = m.loading
-        fixed, roller, pres, pres_v = self._constraints()
+        fixed, roller, pres, pres_v = constraint_arrays(m)
         n = m.n
         e_parts = np.empty((5, n))
         f_pres = np.empty((n, 3))
         self.k.kick(st.v, st.acc, dt, m.mass, fixed, roller, pres, pres_v, st.f_contact, st.indenter_speed,
                     m.settings.damping_per_s, e_parts, f_pres)
-        ep = e_parts.sum(axis=1)
-        e = st.energy
-        if lo.indenter is not None:
-            e["contact_work"] += float(ep[0]) * dt
-            # the indenter's work on the particles: (sum of contact forces) . v_indenter
-            e["external_work"] += float(ep[3]) * dt
-        e["damping_dissipation"] += float(ep[1]) * dt
-        e["kinetic"] = float(ep[2])
-        if lo.prescribed.size:
-            e["external_work"] += float(ep[4]) * dt
-            st.prescribed_force_n = f_pres[lo.prescribed].sum(axis=0)
+        book_kick(m, st, e_parts.sum(axis=1), dt, lambda: f_pres)
         if m.settings.xsph_eps > 0:
-            nl = _neighbours(m, st)
+            # the positions have not moved since the last force evaluation: its pairs hold
+            nl = st.cache.get("pairs") or _neighbours(m, st)
             dv = np.empty_like(st.v)
             self.k.xsph_correction(st.v, m.mass, st.rho, nl.start, nl.j, nl.w, m.settings.xsph_eps, dv)
             st.x += dt * (st.v + dv)
@@ -256,9 +277,6 @@ class _Work:
         if lo.indenter is not None:
             st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
             st.indenter_offset_mm += dt * st.indenter_speed
-
-    def _constraints(self):
-        return constraint_arrays(self.m)
 
     def update_stress(self, st: State, nl, dt: float) -> None:
         m = self.m

@@ -13,7 +13,8 @@ from bonesph.sph.model import Loading
 from bonesph.sph.settings import SolverSettings
 from bonesph.sph.solver import initial_state, step
 from bonesph.verification.framework import CaseResult, check, register
-from bonesph.verification.setups import case_settings, lattice, quasi_static_settings, single_material_model
+from bonesph.verification.setups import (case_settings, compress_between_platens, lattice, quasi_static_settings,
+                                         single_material_model)
 
 __all__: list[str] = []
 
@@ -294,32 +295,8 @@ def softened_case(quick: bool) -> list[CaseResult]:
                      "max |sigma - sigma_table| / f_y along 0..0.7 strain, uniaxial stress", absolute=True))
     dx = 0.1
     nxy, nz = 6, (12 if quick else 20)
-    x = lattice(nxy, nxy, nz, dx)
-    n = len(x)
-    H = nz * dx
-    top = np.flatnonzero(x[:, 2] < dx)
-    bottom = np.flatnonzero(x[:, 2] > H - dx)
-    t_transit = H / par.wave_speed
-    eps_end = 0.04
-    T = (80 if quick else 200) * t_transit
-    lo = Loading(prescribed=top, prescribed_velocity=np.array([0.0, 0.0, eps_end * H / T]), roller=bottom,
-                 roller_axes=np.array([False, False, True]))
-    model = single_material_model(x, dx, svm, par, loading=lo, settings=quasi_static_settings())
-    st = initial_state(model)
-    xs = model.x0
-    g_top = np.flatnonzero(np.abs(xs[:, 2] - 2.5 * dx) < 1e-9)
-    g_bot = np.flatnonzero(np.abs(xs[:, 2] - (H - 2.5 * dx)) < 1e-9)
-    l0 = float(xs[g_bot, 2].mean() - xs[g_top, 2].mean())
-    area = (nxy * dx) ** 2
-    eps, sig = [], []
-    while st.t < T:
-        step(model, st)
-        if st.step % 10 == 0:
-            ell = float(st.x[g_bot, 2].mean() - st.x[g_top, 2].mean())
-            eps.append(-math.log(ell / l0))
-            sig.append(float(st.prescribed_force_n[2]) / area)  # platen force / area, compression > 0
-    eps = np.array(eps)
-    sig = np.array(sig)
+    eps, sig = compress_between_platens(svm, par, nxy=nxy, nz=nz, dx=dx, eps_end=0.04,
+                                        transits=80 if quick else 200, settings=quasi_static_settings())
     ey = par.yield_stress_mpa / par.youngs_modulus_mpa
     el = (eps > 0.2 * ey) & (eps < 0.7 * ey)
     E_meas = np.polyfit(eps[el], sig[el], 1)[0]

@@ -7,7 +7,8 @@ import numpy as np
 from bonesph.sph.model import Loading, build_model
 from bonesph.sph.settings import SolverSettings
 
-__all__ = ["lattice", "single_material_model", "quasi_static_settings", "case_settings", "OVERRIDES"]
+__all__ = ["lattice", "single_material_model", "quasi_static_settings", "case_settings", "OVERRIDES",
+           "compress_between_platens"]
 
 #: Settings forced onto every case (benchmarks/stabilisation.py uses it to measure what
 #: each stabilisation parameter does to the verification cases). Empty by default.
@@ -38,3 +39,42 @@ def quasi_static_settings(**kw) -> SolverSettings:
     base = dict(kernel_correction=True, av_alpha=1.0, artificial_stress_eps=0.0)
     base.update(kw)
     return case_settings(**base)
+
+
+def compress_between_platens(module, params, *, nxy: int, nz: int, dx: float, eps_end: float, transits: float,
+                             settings: SolverSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Uniaxial-stress compression of an nxy x nxy x nz prism between frictionless platens.
+
+    The top layer is driven along +z, the bottom layer is on rollers (v_z = 0), the sides
+    are free; the load ramps to logarithmic strain ``eps_end`` over ``transits`` wave
+    transits of the height.
+
+    Returns:
+        (strain, stress) every 10 steps: compressive logarithmic strain of the gauge
+        length between the layers 2.5 dx inside each platen [-], and platen force / area
+        [MPa] (compression positive).
+    """
+    from bonesph.sph.solver import initial_state, step
+
+    x = lattice(nxy, nxy, nz, dx)
+    H = nz * dx
+    top = np.flatnonzero(x[:, 2] < dx)
+    bottom = np.flatnonzero(x[:, 2] > H - dx)
+    T = transits * H / params.wave_speed
+    lo = Loading(prescribed=top, prescribed_velocity=np.array([0.0, 0.0, eps_end * H / T]), roller=bottom,
+                 roller_axes=np.array([False, False, True]))
+    model = single_material_model(x, dx, module, params, loading=lo, settings=settings)
+    st = initial_state(model)
+    xs = model.x0
+    g_top = np.flatnonzero(np.abs(xs[:, 2] - 2.5 * dx) < 1e-9)
+    g_bot = np.flatnonzero(np.abs(xs[:, 2] - (H - 2.5 * dx)) < 1e-9)
+    l0 = float(xs[g_bot, 2].mean() - xs[g_top, 2].mean())
+    area = (nxy * dx) ** 2
+    eps, sig = [], []
+    while st.t < T:
+        step(model, st)
+        if st.step % 10 == 0:
+            ell = float(st.x[g_bot, 2].mean() - st.x[g_top, 2].mean())
+            eps.append(-np.log(ell / l0))
+            sig.append(float(st.prescribed_force_n[2]) / area)
+    return np.array(eps), np.array(sig)
