@@ -34,7 +34,7 @@ def main(nh: int = 5, nl: int = 40) -> None:
     v = np.zeros((n, 3))
     v[:, 0] = z * x[:, 0]
     v[:, 2] = -0.5 * x[:, 0] ** 2
-    _cpu.gradient(x, v, m, rho, nb.start, nb.j, nb.gw, True, 1e-3, C, act, L)
+    _cpu.gradient(x, v, m, rho, nb.start, nb.j, nb.gw, True, 1e-3, 0.0, C, act, L)
     mid = (x[:, 0] > 0.25 * nl * dx) & (x[:, 0] < 0.75 * nl * dx)
     print(f"beam {nh} particles thick, corrected cubic kernel, h = 1.2 dx")
     for k in range(nh):

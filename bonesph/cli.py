@@ -255,6 +255,64 @@ def verify_cmd(
         raise typer.Exit(1)
 
 
+@app.command("run")
+def run_cmd(
+    case: Optional[Path] = typer.Argument(None, help="Case file (TOML). `bonesph run --example flat > case.toml` "
+                                          "writes a commented one."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Run folder (default: <case name>-run beside "
+                                       "the case file)."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda (the same physics functions on a GPU)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the unfinished run in --out from its last "
+                                "checkpoint (same case)."),
+    example: Optional[str] = typer.Option(None, "--example", help="Print a commented example case for a 'flat' "
+                                          "or 'cone' tip (the study's settings) and exit."),
+) -> None:
+    """Indent a specimen with a rigid rod and record force, energies, snapshots, density maps [mm, N, MPa, s]."""
+    from bonesph.experiment.case import example_case, load_case
+    from bonesph.experiment.run import RunInterrupted, run_case
+    from bonesph.sph.solver import SolverError
+
+    if example is not None:
+        typer.echo(example_case(example), nl=False)
+        return
+    if case is None:
+        raise InputError("no case file given", "bonesph run CASE.toml (write one with `bonesph run --example flat`)")
+    c = load_case(case)
+    folder = out if out is not None else case.resolve().parent / f"{c.name}-run"
+    try:
+        summary = run_case(c, folder, device=device, resume=resume, echo=typer.echo, command=_command_line())
+    except RunInterrupted as exc:
+        typer.echo(f"interrupted: {exc}; the results so far are in {folder} "
+                   f"(bonesph run {case} --out {folder} --resume)", err=True)
+        raise typer.Exit(130)
+    except SolverError as exc:
+        typer.echo(f"error: the simulation stopped: {exc}\n  the results up to here are in {folder}; run.json "
+                   "records the failure", err=True)
+        raise typer.Exit(1)
+    _report_run(summary, folder)
+
+
+def _report_run(summary: dict, folder: Path) -> None:
+    proc = summary["processed_curve"]
+    typer.echo(f"{summary['name']}: {summary['particles']} particles, {summary['steps']} steps in "
+               f"{summary['wall_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s)")
+    if proc["zero_at_displacement_mm"] is None:
+        typer.echo(f"  the force never reached {proc['zero_force_n']:g} N (peak {proc['peak_force_n']:.3g} N): no "
+                   "re-zeroed curve")
+    else:
+        pts = ", ".join(f"{p['displacement_mm']:g} mm {p['force_n']:.1f} N" for p in proc["forces_at_mm"])
+        typer.echo(f"  re-zeroed at {proc['zero_at_displacement_mm']:.3f} mm; force at {pts or '(none yet)'}")
+        typer.echo(f"  peak {proc['peak_force_n']:.1f} N at {proc['peak_at_displacement_mm']:.2f} mm")
+    fom = summary["compaction"]["final"]
+    if fom:
+        typer.echo(f"  compaction: gain ahead of the tip {fom['ahead_gain']:+.3f}, at the side {fom['side_gain']:+.3f}"
+                   f" (bolus index {fom['bolus_index']:+.2f})")
+    q = summary["quasi_static"]
+    typer.echo(f"  kinetic / internal energy: max {100 * q['ke_over_ie_max']:.2f} % (limit "
+               f"{100 * q['kinetic_limit']:g} %)")
+    typer.echo(f"  wrote {folder}/")
+
+
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),
@@ -309,14 +367,16 @@ def main() -> None:
         typer.echo("interrupted: nothing half-written was left behind", err=True)
         sys.exit(130)
     except Exception as exc:  # click's own usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+        try:  # typer >= 0.20 carries its own copy of click
+            from typer._click.exceptions import ClickException
+        except ImportError:
+            from click.exceptions import ClickException
+        if isinstance(exc, ClickException):
             exc.show()
             sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Exit):
+        if isinstance(exc, typer.Exit):
             sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Abort):
+        if isinstance(exc, typer.Abort):
             sys.exit(130)
         raise
 

@@ -1,0 +1,2 @@
+"""Results -> numbers: the study's processed force curve, density volumes and
+compaction maps (and, later, agreement statistics)."""

@@ -112,14 +112,14 @@ def fill_from_candidates(x, cstart, cj, radius, h, kernel, start, jlist, w, gw):
 
 
 @_TwoWay
-def correction_matrices(x, m, rho, start, jlist, gw, det_min, C, active):
+def correction_matrices(x, m, rho, start, jlist, gw, det_min, s_min, C, active):
     """Kernel-gradient correction C_i of every particle (see particle_loops.correction_body)."""
     for i in nb.prange(x.shape[0]):
         Mt = np.empty((3, 3))
         out = np.empty((3, 3))
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
-        correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q)
+        correction_body(i, x, m, rho, start, jlist, gw, det_min, s_min, C, active, Mt, out, S, Q)
 
 
 @_TwoWay
@@ -130,14 +130,14 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
 
 
 @_TwoWay
-def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L):
+def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L):
     """Correction matrices and (corrected) velocity gradients in one pass (gradient_body)."""
     for i in nb.prange(x.shape[0]):
         Mt = np.empty((3, 3))
         out = np.empty((3, 3))
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
-        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q)
+        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q)
 
 
 @_TwoWay

@@ -73,14 +73,14 @@ def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, 
 
 
 @cuda.jit
-def k_gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L):
+def k_gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L):
     i = cuda.grid(1)
     if i < x.shape[0]:
         Mt = cuda.local.array((3, 3), float64)
         out = cuda.local.array((3, 3), float64)
         S = cuda.local.array((3, 3), float64)
         Q = cuda.local.array((3, 3), float64)
-        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q)
+        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q)
 
 
 @cuda.jit

@@ -145,7 +145,7 @@ class GpuSolver:
         self.last_pairs = npairs
         # velocity gradient, density, stress
         k.k_gradient[bl, k.THREADS](self.x, self.v, self.mass, self.rho, start, jlist, gw, s.kernel_correction,
-                                    s.correction_det_min, self.C, self.active, self.L)
+                                    s.correction_det_min, s.correction_min_singular, self.C, self.active, self.L)
         k.k_split_l[bl, k.THREADS](self.L, self.D, self.W, self.sig, self.mass, self.rho, dt, self.p0)
         p0 = float(k.device_sum(self.p0))
         # p0 used rho^n in the volume, as on the CPU; the density is updated in k_split_l

@@ -121,11 +121,15 @@ def artificial_stress_tensor(sig, rho, eps, out, Q):
                     out[a, b] += rk * Q[a, k] * Q[b, k]
 
 
-def pinv3(A, rel_tol, out, S, Q):
+def pinv3(A, rel_tol, out, S, Q, s_min=0.0):
     """Moore-Penrose pseudo-inverse of a 3x3 matrix: A+ = (A^T A)+ A^T.
 
     (A^T A) is symmetric, so its pseudo-inverse comes from the Jacobi eigen-decomposition,
     dropping eigenvalues below rel_tol x the largest. ``S`` and ``Q`` are scratch.
+    With ``s_min`` > 0 the inverse is regularised: each eigenvalue l = sigma^2 of A^T A
+    is replaced by max(l, s_min^2), so a singular value sigma of A maps to
+    sigma / max(sigma, s_min)^2 <= 1 / s_min (exact 1/sigma for sigma >= s_min, and
+    going smoothly to 0 as sigma -> 0, like the pseudo-inverse).
     Returns the rank kept (0..3).
     """
     for a in range(3):
@@ -145,7 +149,7 @@ def pinv3(A, rel_tol, out, S, Q):
         lam = S[k, k]
         if lam > rel_tol * lmax and lam > 0.0:
             rank += 1.0
-            inv = 1.0 / lam
+            inv = 1.0 / max(lam, s_min * s_min)
             for a in range(3):
                 for b in range(3):
                     # out += inv q_k q_k^T A^T  ->  out[a, b] += inv q_ka sum_c q_kc A[b, c]
@@ -157,11 +161,25 @@ def pinv3(A, rel_tol, out, S, Q):
     return rank
 
 
-def correction_inverse(A, det_min, out, S, Q):
-    """C = A^-1 when |det A| > det_min, else the pseudo-inverse A+ (rank-deficient
-    neighbourhoods: a strut one particle thick keeps its axial direction corrected).
-    Returns 1.0 when the full inverse was used, 0.0 otherwise."""
+def correction_inverse(A, det_min, s_min, out, S, Q):
+    """C = A^-1 when |det A| > det_min and ||A^-1||_inf <= 1 / s_min, else the
+    regularised pseudo-inverse (pinv3 with s_min): rank-deficient neighbourhoods (a strut
+    one particle thick) keep their spanned directions corrected, and nearly singular ones
+    get a correction bounded by 1 / s_min instead of one that amplifies the gradient (and
+    the particle's effective stiffness) without bound. ||A^-1||_2 <= ||A^-1||_inf, so the
+    full inverse is only kept where every singular value is >= s_min, where the
+    regularised inverse equals it. Returns 1.0 when the full inverse was used, else 0.0."""
     full = inv3_or_identity(A, det_min, out)
+    if full != 0.0 and s_min > 0.0:
+        norm = 0.0 * A[0, 0]
+        for a in range(3):
+            row = abs(out[a, 0]) + abs(out[a, 1]) + abs(out[a, 2])
+            if row > norm:
+                norm = row
+        if norm * s_min > 1.0:
+            full = 0.0
     if full == 0.0:
-        pinv3(A, 1e-3, out, S, Q)
+        # regularised: nothing to drop but exact zeros; plain pseudo-inverse: drop the
+        # directions below 1e-3 of the largest eigenvalue
+        pinv3(A, 1e-14 if s_min > 0.0 else 1e-3, out, S, Q, s_min)
     return full

@@ -131,7 +131,7 @@ def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw
             p_out += 1
 
 
-def correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out, S, Q):
+def correction_body(i, x, m, rho, start, jlist, gw, det_min, s_min, C, active, Mt, out, S, Q):
     """C_i (pseudo-inverse where M_i is singular); active[i] = 1 for a full inverse."""
     for a in range(3):
         for b in range(3):
@@ -143,7 +143,7 @@ def correction_body(i, x, m, rho, start, jlist, gw, det_min, C, active, Mt, out,
             dxa = vj * (x[j, a] - x[i, a])
             for b in range(3):
                 Mt[b, a] += dxa * gw[p, b]  # transposed: Mt = M^T
-    active[i] = correction_inverse(Mt, det_min, out, S, Q)
+    active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
     for a in range(3):
         for b in range(3):
             C[i, a, b] = out[a, b]
@@ -191,7 +191,7 @@ def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
     L[i, 2, 2] = l22
 
 
-def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C, active, L, Mt, out, S, Q):
+def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q):
     """Correction matrix and corrected velocity gradient of particle i in one neighbour pass.
 
     C_i depends only on i's own neighbourhood, and the corrected gradient is the raw one
@@ -237,7 +237,7 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, C,
             Mt[1, 2] += e2 * g1
             Mt[2, 2] += e2 * g2
     if use_correction:
-        active[i] = correction_inverse(Mt, det_min, out, S, Q)
+        active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
         for a in range(3):
             for b in range(3):
                 C[i, a, b] = out[a, b]

@@ -29,6 +29,13 @@ class SolverSettings:
             corrected. Trabeculae are 1-3 particles thick, hence the default.
         correction_det_min: the singularity threshold of the correction matrix (which
             is the identity in a full neighbourhood).
+        correction_min_singular: s_min, the smallest singular value of the moment matrix
+            M_i that is inverted exactly; smaller ones are regularised so that
+            ||C_i|| <= 1 / s_min (pair_physics.correction_inverse). Without it, nearly
+            singular neighbourhoods (struts of pooled bone: ||C|| up to ~300 measured on a
+            synthetic specimen, 15 % of the bone particles with a singular value below
+            0.1) amplify the gradient and the particle's effective stiffness until the
+            CFL step is unstable. 0 = exact inverses wherever det > correction_det_min.
         av_alpha: Monaghan viscosity, linear term. 1.0 damps the high-frequency
             particle noise that an explicit, undamped solid otherwise keeps ringing with;
             it acts only between approaching particles, and its dissipation is booked in
@@ -56,6 +63,7 @@ class SolverSettings:
     h_factor: float = 1.2
     kernel_correction: bool = True
     correction_det_min: float = 1e-3
+    correction_min_singular: float = 0.2
     av_alpha: float = 1.0
     av_beta: float = 0.0
     artificial_stress_eps: float = 0.0
@@ -72,6 +80,7 @@ class SolverSettings:
         checks = [
             ("h_factor", 0.8 <= self.h_factor <= 3.0, "a value in [0.8, 3] (1.2 is usual)"),
             ("correction_det_min", self.correction_det_min >= 0, "a value >= 0"),
+            ("correction_min_singular", 0 <= self.correction_min_singular < 1, "a value in [0, 1)"),
             ("av_alpha", self.av_alpha >= 0, "a value >= 0"),
             ("av_beta", self.av_beta >= 0, "a value >= 0"),
             ("artificial_stress_eps", self.artificial_stress_eps >= 0, "a value >= 0 (0.3 in GMS 2001)"),

@@ -286,7 +286,7 @@ class _Work:
         active = np.empty(n, st.x.dtype)
         L = np.empty((n, 3, 3), st.x.dtype)
         self.k.gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction,
-                        s.correction_det_min, C, active, L)
+                        s.correction_det_min, s.correction_min_singular, C, active, L)
         self._C = C
         D = np.empty_like(L)
         Wsp = np.empty_like(L)
@@ -311,7 +311,8 @@ class _Work:
             C = np.empty((n, 3, 3), st.x.dtype)
             if s.kernel_correction:
                 active = np.empty(n, st.x.dtype)
-                self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min, C,
+                self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min,
+                                           s.correction_min_singular, C,
                                            active)
         R = np.zeros((n, 3, 3), st.x.dtype)
         if s.artificial_stress_eps > 0:

@@ -45,10 +45,10 @@ def test_fused_gradient_equals_correction_then_gradient():
     rho = rng.uniform(0.9, 1.1, n)
     v = rng.standard_normal((n, 3))
     C1, L1, a1 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.correction_matrices(x, m, rho, nl.start, nl.j, nl.gw, 1e-3, C1, a1)
+    _cpu.correction_matrices(x, m, rho, nl.start, nl.j, nl.gw, 1e-3, 0.2, C1, a1)
     _cpu.velocity_gradient(x, v, m, rho, nl.start, nl.j, nl.gw, C1, True, L1)
     C2, L2, a2 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, C2, a2, L2)
+    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, 0.2, C2, a2, L2)
     np.testing.assert_allclose(C2, C1, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(L2, L1, rtol=1e-10, atol=1e-10 * np.abs(L1).max())
 
@@ -67,7 +67,7 @@ def test_momentum_is_conserved_by_the_pair_forces():
     sig = rng.standard_normal((n, 3, 3))
     sig = sig + sig.transpose(0, 2, 1)
     C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, C, act, L)
+    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, 0.2, C, act, L)
     R = np.zeros((n, 3, 3))
     _cpu.artificial_stress(sig, rho, 0.3, R)
     acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
@@ -95,8 +95,29 @@ def test_sym_eig3_and_pinv():
     A = rng.standard_normal((3, 3))
     A[2] = A[0] - 2 * A[1]  # rank 2
     out, S, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    assert _cpu.correction_inverse(A, 1e-3, out, S, Q) == 0.0
+    assert _cpu.correction_inverse(A, 1e-3, 0.0, out, S, Q) == 0.0
     np.testing.assert_allclose(out, np.linalg.pinv(A), atol=1e-10)
+
+
+def test_regularised_correction_inverse_matches_svd():
+    """correction_inverse with s_min: C = V diag(sigma / max(sigma, s_min)^2) U^T for
+    A = U diag(sigma) V^T (pinv3's docstring), so ||C||_2 <= 1 / s_min, exact 1 / sigma
+    where every sigma >= s_min."""
+    from bonesph.sph import _cpu
+
+    rng = np.random.default_rng(3)
+    out, S, Q = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    s_min = 0.2
+    for sig in ([1.0, 0.7, 0.5], [1.0, 0.5, 0.05], [0.9, 0.01, 0.004], [1.0, 1.0, 0.0]):
+        U, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        V, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        A = U @ np.diag(sig) @ V.T
+        sig = np.asarray(sig)
+        ref = V @ np.diag(sig / np.maximum(sig, s_min) ** 2) @ U.T
+        full = _cpu.correction_inverse(A.copy(), 1e-3, s_min, out, S, Q)
+        assert full == (1.0 if sig.min() >= s_min else 0.0)
+        np.testing.assert_allclose(out, ref, atol=1e-9)
+        assert np.linalg.norm(out, 2) <= 1 / s_min + 1e-9
 
 
 def test_settings_validation_and_unstable_step():

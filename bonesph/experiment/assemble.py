@@ -1,0 +1,239 @@
+"""Case -> specimen -> solver model: the study's experiment set up from a validated case.
+
+The frame is the specimen's (docs/conventions.md): the bone block occupies
+[0, Lx] x [0, Ly] x [0, Lz], z = 0 is the open face the indenter enters, z = Lz the
+supported bottom face. The indenter starts ``start_gap_mm`` above the open face and
+travels ``start_gap_mm + depth_mm`` along +z; the reported displacement is the travel
+past the open face (the study re-zeroes it where the force first reaches 5 N anyway).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from bonesph.errors import InputError
+from bonesph.experiment.case import SHARED_SPECIMENS_CSV, BoneSection, Case
+from bonesph.experiment.material_params import bone_params, resin_params
+
+__all__ = ["Experiment", "build_specimen", "build_experiment", "check_geometry", "bone_params", "resin_params"]
+
+#: The indenter must stop this many particle spacings above the fixed bottom layer.
+BOTTOM_CLEARANCE_SPACINGS = 3
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """The frozen pieces of one run.
+
+    Attributes:
+        model: the solver model (bonesph.sph.model.Model).
+        specimen: the particle specimen it was built from.
+        start_gap_mm: tip height above the open face at t = 0 [mm].
+        travel_mm: total indenter travel, gap + depth [mm].
+        speed_mm_s: indenter speed after the ramp [mm/s].
+        resin_mass_scaling: density factor of the resin (inertia only).
+        derived: the numbers the case left to bonesph (speed, scaling, stiffness, ...),
+            for the run record.
+    """
+
+    model: object
+    specimen: object
+    start_gap_mm: float
+    travel_mm: float
+    speed_mm_s: float
+    resin_mass_scaling: float
+    derived: dict
+
+
+def material_file_bone(path: str) -> BoneSection:
+    """``[materials.bone]`` of a material file (as written by ``bonesph calibrate``)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"material file {p} does not exist", "give the path of a material .toml") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"material file {p}: not valid TOML: {exc}", "fix the syntax at that line") from None
+    bone = data.get("materials", {}).get("bone")
+    if bone is None:
+        raise InputError(f"material file {p} has no [materials.bone] table", "write the bone's parameters "
+                         "under [materials.bone]")
+    from bonesph.experiment.case import parse_case
+
+    return parse_case({"materials": {"bone": bone}}, source=str(p)).materials.bone
+
+
+def _check_materials(case: Case) -> None:
+    """Material parameters fail before anything is built (negative modulus, nu, ...)."""
+    bone_params(case.materials.bone)
+    resin_params(case)
+
+
+def check_geometry(case: Case, box_lo, box_hi, spacing_mm: float) -> tuple[float, float, float]:
+    """Indenter within the block and depth within the specimen.
+
+    Args:
+        box_lo, box_hi: bone block corners [mm].
+        spacing_mm: particle spacing [mm].
+
+    Returns:
+        (centre x, centre y, start gap) [mm].
+
+    Raises:
+        InputError: an indenter wider than the specimen or off it, a depth beyond it.
+    """
+    ind, lo = case.indenter, case.loading
+    lo_xy = np.asarray(box_lo, float)
+    hi_xy = np.asarray(box_hi, float)
+    cx, cy = ind.centre_xy_mm if ind.centre_xy_mm is not None else 0.5 * (lo_xy[:2] + hi_xy[:2])
+    a = 0.5 * ind.diameter_mm
+    width = float(min(hi_xy[0] - lo_xy[0], hi_xy[1] - lo_xy[1]))
+    if ind.diameter_mm >= width:
+        raise InputError(f"indenter.diameter_mm = {ind.diameter_mm:g} is not smaller than the specimen "
+                         f"({width:g} mm across)", "give a smaller indenter or a wider specimen")
+    if cx - a < lo_xy[0] or cx + a > hi_xy[0] or cy - a < lo_xy[1] or cy + a > hi_xy[1]:
+        raise InputError(f"indenter at centre ({cx:g}, {cy:g}) mm with radius {a:g} mm reaches past the bone "
+                         f"block x {lo_xy[0]:g}..{hi_xy[0]:g}, y {lo_xy[1]:g}..{hi_xy[1]:g} mm",
+                         "move indenter.centre_xy_mm or leave it out (block centre)")
+    height = float(hi_xy[2] - lo_xy[2])
+    room = height - BOTTOM_CLEARANCE_SPACINGS * spacing_mm
+    if lo.depth_mm > room:
+        raise InputError(f"loading.depth_mm = {lo.depth_mm:g} goes beyond the specimen: it is {height:g} mm "
+                         f"high and the tip must stay {BOTTOM_CLEARANCE_SPACINGS} particle spacings above the "
+                         "fixed bottom face", f"give a depth of at most {room:.3g} mm, or a longer specimen")
+    gap = ind.start_gap_mm if ind.start_gap_mm is not None else 0.5 * spacing_mm
+    return float(cx), float(cy), float(gap)
+
+
+def precheck(case: Case) -> None:
+    """Every check that needs no specimen: materials, and for synthetic bone the geometry
+    (from size_mm) and the targets. Runs before any computing starts."""
+    _check_materials(case)
+    if case.materials.file is not None:
+        material_file_bone(case.materials.file)
+    s = case.specimen
+    if s.source == "synthetic":
+        from bonesph.specimen.synthetic import DEFAULT_VOXEL_MM
+
+        _targets(case)
+        vox = s.voxel_size_mm or DEFAULT_VOXEL_MM
+        check_geometry(case, (0.0, 0.0, 0.0), s.size_mm, vox * (s.pool or 4))
+    elif not Path(s.path).exists():
+        raise InputError(f"specimen.path {s.path} does not exist", "give the path of the scan or specimen file")
+
+
+def _targets(case: Case):
+    from bonesph.specimen.synthetic import BoneTargets, targets_from_specimens_csv
+
+    s = case.specimen
+    if s.specimen_row is not None:
+        t = targets_from_specimens_csv(s.specimens_csv or SHARED_SPECIMENS_CSV, s.specimen_row)
+        return BoneTargets(bv_tv=t.bv_tv, tb_th_mm=t.tb_th_mm, tb_sp_mm=t.tb_sp_mm, anisotropy=s.anisotropy)
+    return BoneTargets(bv_tv=s.bv_tv, tb_th_mm=s.tb_th_mm, tb_sp_mm=s.tb_sp_mm, anisotropy=s.anisotropy)
+
+
+def build_specimen(case: Case, *, progress: Callable[[int, int], None] | None = None, command: str = ""):
+    """The particle specimen the case names (generated, read and pooled, or loaded)."""
+    from bonesph.specimen.build import PoolingOptions, specimen_from_scan, specimen_from_volume
+    from bonesph.specimen.segmentation import Segmentation
+
+    s = case.specimen
+    prov = {"command": command} if command else {}
+    if s.source == "file":
+        from bonesph.io.specimen_file import load_specimen
+
+        return load_specimen(s.path)
+    opts = PoolingOptions(group=s.pool or (4 if s.source == "synthetic" else 8), fill_fraction=s.fill_fraction,
+                          resin_mm=s.resin_mm, resin_bottom=s.resin_bottom)
+    if s.source == "scan":
+        spec, _ = specimen_from_scan(s.path, window=s.window, otsu=s.otsu, options=opts,
+                                     voxel_size_mm=s.voxel_size_mm, variable=s.variable, crop_box=s.crop_voxels,
+                                     provenance=prov, progress=progress)
+        return spec
+    from bonesph.specimen.synthetic import DEFAULT_VOXEL_MM, generate
+
+    targets = _targets(case)
+    res = generate(targets, size_mm=s.size_mm, voxel_size_mm=s.voxel_size_mm or DEFAULT_VOXEL_MM, seed=s.seed,
+                   progress=progress)
+    prov.update({"seed": s.seed, "targets": targets.as_dict()})
+    return specimen_from_volume(res.volume, Segmentation(lo=1, hi=1, method="binary"), opts,
+                                morphometry=res.measured, provenance=prov)
+
+
+def build_experiment(case: Case, specimen) -> Experiment:
+    """The solver model of the case on ``specimen``.
+
+    Raises:
+        InputError: anisotropic particle spacing, an empty specimen, bad geometry.
+    """
+    from bonesph.specimen.model import BONE, RESIN
+    from bonesph.sph.indenters import Indenter
+    from bonesph.sph.model import Loading, build_model
+    from bonesph.sph.settings import SolverSettings
+
+    sp = np.asarray(specimen.spacing_mm, float)
+    if sp.max() - sp.min() > 1e-9 * sp.max():
+        raise InputError(f"the specimen's particle spacing {sp.tolist()} mm is not the same along x, y, z",
+                         "pool a scan with cubic voxels (resample it first)")
+    dx = float(sp[0])
+    mid = np.asarray(specimen.material_ids)
+    bone = np.flatnonzero(mid == BONE)
+    resin = np.flatnonzero(mid == RESIN)
+    if bone.size == 0:
+        raise InputError("the specimen has no bone particles", "check the segmentation window and pooling")
+    cx, cy, gap = check_geometry(case, specimen.bone_box_mm[0], specimen.bone_box_mm[1], dx)
+    bone_section = case.materials.bone
+    if case.materials.file is not None:
+        bone_section = material_file_bone(case.materials.file)
+    bmod, bpar = bone_params(bone_section)
+    rmod, rpar = resin_params(case)
+    lo = case.loading
+    scaling = lo.resin_mass_scaling
+    if scaling is None:  # bring the resin's wave speed down to the bone's (inertia only, quasi-static)
+        scaling = max(1.0, (rpar.wave_speed / bpar.wave_speed) ** 2) if resin.size else 1.0
+    rmod, rpar = resin_params(case, scaling)
+    speed = lo.speed_mm_s if lo.speed_mm_s is not None else lo.speed_fraction * bpar.wave_speed
+    ind = case.indenter
+    if ind.tip == "flat":
+        indenter = Indenter.flat(diameter_mm=ind.diameter_mm, centre_xy=(cx, cy), tip_z=-gap)
+    else:
+        indenter = Indenter.cone(diameter_mm=ind.diameter_mm, vertex_angle_deg=ind.vertex_angle_deg,
+                                 centre_xy=(cx, cy), tip_z=-gap)
+    x = np.asarray(specimen.positions, float)
+    zmax = float(x[:, 2].max())
+    bottom = np.flatnonzero(x[:, 2] > zmax - 0.5 * dx)
+    k_contact = case.solver.contact_stiffness_factor * bpar.youngs_modulus_mpa * dx
+    support = {"fixed": bottom} if lo.support == "fixed" else {
+        "roller": bottom, "roller_axes": np.array([False, False, True])}
+    travel = gap + lo.depth_mm
+    loading = Loading(indenter=indenter, indenter_speed_mm_s=speed, ramp_time_s=2.0 * lo.ramp_mm / speed,
+                      stop_offset_mm=travel, friction_coefficient=ind.friction,
+                      contact_stiffness_n_per_mm=k_contact, contact_radius_mm=0.5 * dx, **support)
+    sv = case.solver
+    settings = SolverSettings(kernel=sv.kernel, h_factor=sv.h_factor, kernel_correction=sv.kernel_correction,
+                              av_alpha=sv.av_alpha, av_beta=sv.av_beta, artificial_stress_eps=sv.artificial_stress_eps,
+                              xsph_eps=sv.xsph_eps, cfl=sv.cfl, damping_per_s=sv.damping_per_s, dtype=sv.dtype)
+    mats = [("bone", bmod, bpar, bone)]
+    if resin.size:
+        mats.append(("resin", rmod, rpar, resin))
+    model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading,
+                        volumes=np.asarray(specimen.volumes, float))
+    derived = {
+        "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
+        "resin_particles": int(resin.size), "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
+        "travel_mm": travel, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
+        "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
+        "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),
+        "smoothing_length_mm": float(model.h),
+        "loading_time_s": travel / speed + lo.ramp_mm / speed,
+    }
+    if not math.isfinite(speed) or speed <= 0:
+        raise InputError(f"indenter speed {speed!r} mm/s is not positive", "give loading.speed_mm_s > 0")
+    return Experiment(model=model, specimen=specimen, start_gap_mm=gap, travel_mm=travel, speed_mm_s=speed,
+                      resin_mass_scaling=scaling, derived=derived)

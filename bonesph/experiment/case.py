@@ -1,0 +1,434 @@
+"""The case file of one indentation run (TOML), validated before any computing starts.
+
+A case names the specimen (a scan with its segmentation and pooling, a saved particle
+specimen, or synthetic bone by morphometry and seed), the resin jacket, the materials,
+the indenter, the loading and the outputs. Every key carries its unit in its name; a
+value is a number in that unit or a string with another unit of the same dimension
+(:mod:`bonesph.experiment.units`). Unknown keys, wrong types or units, a negative
+modulus, an indenter wider than the specimen or a depth beyond it are errors naming the
+key and the fix (:class:`~bonesph.errors.InputError`).
+
+:func:`resolved_toml` writes the case back with every default filled in; the run folder
+keeps it, so a run can be repeated from its own folder.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from bonesph.errors import InputError
+from bonesph.experiment.units import convert
+
+__all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "SHARED_SPECIMENS_CSV"]
+
+#: The study's morphometry table, beside the checkout (../shared/data/specimens.csv).
+SHARED_SPECIMENS_CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "specimens.csv"
+
+
+class _Section(BaseModel):
+    """A case-file table: unknown keys are errors; strings with units are converted."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _units(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            return {k: convert(v, k, k) for k, v in data.items()}
+        return data
+
+
+class SpecimenSection(_Section):
+    """Where the particles come from, and how they are made."""
+
+    source: Literal["synthetic", "scan", "file"] = "synthetic"
+    # synthetic bone (source = "synthetic")
+    bv_tv: Optional[float] = Field(None, description="target BV/TV [-]")
+    tb_th_mm: Optional[float] = None
+    tb_sp_mm: Optional[float] = None
+    specimen_row: Optional[int] = Field(None, description="take the targets of this row of specimens_csv")
+    specimens_csv: Optional[str] = None
+    size_mm: tuple[float, float, float] = (10.0, 10.0, 20.0)
+    anisotropy: float = 1.0
+    seed: int = 0
+    # a scan (source = "scan") or a particle specimen file (source = "file")
+    path: Optional[str] = None
+    window: Optional[tuple[float, float]] = None
+    otsu: bool = False
+    variable: Optional[str] = None
+    crop_voxels: Optional[tuple[int, int, int, int, int, int]] = None
+    # voxels (synthetic: the generated voxel size; scan: overrides or supplies the header's)
+    voxel_size_mm: Optional[float] = None
+    # pooling and jacket
+    pool: Optional[int] = None
+    fill_fraction: float = 0.5
+    resin_mm: float = 1.0
+    resin_bottom: bool = False
+
+    @model_validator(mode="after")
+    def _check(self) -> "SpecimenSection":
+        if self.source == "synthetic":
+            given = [k for k in ("bv_tv", "tb_th_mm", "tb_sp_mm") if getattr(self, k) is not None]
+            if self.specimen_row is None and len(given) != 3:
+                raise ValueError("a synthetic specimen needs bv_tv, tb_th_mm and tb_sp_mm, or specimen_row "
+                                 f"(given: {', '.join(given) or 'none'})")
+            if self.specimen_row is not None and given:
+                raise ValueError("give either specimen_row or bv_tv/tb_th_mm/tb_sp_mm, not both")
+            if any(s <= 0 for s in self.size_mm):
+                raise ValueError(f"size_mm = {list(self.size_mm)} must be positive")
+        else:
+            if not self.path:
+                raise ValueError(f"source = '{self.source}' needs path (the {self.source} to read)")
+        if self.source == "scan" and self.window is None and not self.otsu:
+            raise ValueError("a scan needs a segmentation: window = [lo, hi] or otsu = true")
+        if self.voxel_size_mm is not None and not self.voxel_size_mm > 0:
+            raise ValueError(f"voxel_size_mm = {self.voxel_size_mm} must be positive")
+        if self.pool is not None and self.pool < 1:
+            raise ValueError(f"pool = {self.pool} must be a positive number of voxels")
+        if not 0 <= self.fill_fraction < 1:
+            raise ValueError(f"fill_fraction = {self.fill_fraction} must be in [0, 1)")
+        if self.resin_mm < 0:
+            raise ValueError(f"resin_mm = {self.resin_mm} must be >= 0")
+        return self
+
+
+class BoneSection(_Section):
+    """The study's softened von Mises bone (SPEC section 3)."""
+
+    model: Literal["softened_von_mises", "elastic"] = "softened_von_mises"
+    youngs_modulus_mpa: float = 300.0
+    poisson_ratio: float = 0.3
+    density_t_per_mm3: float = 1.9e-9
+    yield_stress_mpa: float = 5.0
+    fracture_strain: float = 0.5
+    residual_stress_mpa: float = 1.0
+    curve: Optional[list[tuple[float, float]]] = Field(None, description="(total strain, stress MPa) from yield")
+
+    @model_validator(mode="after")
+    def _check(self) -> "BoneSection":
+        from bonesph.experiment.material_params import bone_params
+
+        _as_value_error(bone_params, self)
+        return self
+
+
+class ResinSection(_Section):
+    """The epoxy-putty jacket (elastic; optional yield)."""
+
+    youngs_modulus_mpa: float = 2000.0
+    poisson_ratio: float = 0.35
+    density_t_per_mm3: float = 1.7e-9
+    yield_stress_mpa: Optional[float] = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "ResinSection":
+        from bonesph.sph.materials import resin
+
+        _as_value_error(resin.ResinParams, **self.model_dump())
+        return self
+
+
+def _as_value_error(fn, *args, **kw):
+    """Run a material constructor; its InputError becomes a validation error of the key."""
+    try:
+        return fn(*args, **kw)
+    except InputError as exc:
+        raise ValueError(f"{exc.problem}; {exc.fix}" if exc.fix else exc.problem) from None
+
+
+class MaterialsSection(_Section):
+    bone: BoneSection = BoneSection()
+    resin: ResinSection = ResinSection()
+    file: Optional[str] = Field(None, description="a material file (bonesph calibrate) replacing [materials.bone]")
+
+
+class IndenterSection(_Section):
+    """The rigid rod: flat-ended or conical, driven along +z."""
+
+    tip: Literal["flat", "cone"] = "flat"
+    diameter_mm: float = 5.0
+    vertex_angle_deg: float = 55.0
+    friction: float = 0.15
+    centre_xy_mm: Optional[tuple[float, float]] = None
+    start_gap_mm: Optional[float] = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "IndenterSection":
+        if not self.diameter_mm > 0:
+            raise ValueError(f"diameter_mm = {self.diameter_mm} must be positive")
+        if not 0 < self.vertex_angle_deg < 180:
+            raise ValueError(f"vertex_angle_deg = {self.vertex_angle_deg} must be in (0, 180) (the full included "
+                             "angle; the study's sharp tip: 55)")
+        if not 0 <= self.friction <= 2:
+            raise ValueError(f"friction = {self.friction} must be a Coulomb coefficient in [0, 2] (study: 0.15)")
+        if self.start_gap_mm is not None and self.start_gap_mm < 0:
+            raise ValueError(f"start_gap_mm = {self.start_gap_mm} must be >= 0")
+        return self
+
+
+class LoadingSection(_Section):
+    """Displacement control and the support of the bottom face."""
+
+    depth_mm: float = 10.0
+    support: Literal["fixed", "roller"] = "fixed"
+    speed_mm_s: Optional[float] = Field(None, description="indenter speed; default: quasi-static choice")
+    speed_fraction: float = Field(0.01, description="default speed as a fraction of the bone's P-wave speed")
+    resin_mass_scaling: Optional[float] = Field(None, description="default: the resin's wave speed down to the bone's")
+    kinetic_limit: float = Field(0.05, description="kinetic / internal energy above which the run warns")
+    zero_force_n: float = Field(5.0, description="displacement is re-zeroed where the force first reaches this")
+    ramp_mm: float = Field(0.1, description="the speed ramps up (half sine) over this displacement")
+
+    @model_validator(mode="after")
+    def _check(self) -> "LoadingSection":
+        if not self.depth_mm > 0:
+            raise ValueError(f"depth_mm = {self.depth_mm} must be positive")
+        if self.speed_mm_s is not None and not self.speed_mm_s > 0:
+            raise ValueError(f"speed_mm_s = {self.speed_mm_s} must be positive")
+        if not 0 < self.speed_fraction <= 0.1:
+            raise ValueError(f"speed_fraction = {self.speed_fraction} must be in (0, 0.1] (quasi-static: ~0.01)")
+        if self.resin_mass_scaling is not None and self.resin_mass_scaling < 1:
+            raise ValueError(f"resin_mass_scaling = {self.resin_mass_scaling} must be >= 1")
+        for k in ("kinetic_limit", "zero_force_n", "ramp_mm"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} = {getattr(self, k)} must be >= 0")
+        return self
+
+
+class SolverSection(_Section):
+    """Numerical settings (bonesph.sph.settings.SolverSettings; defaults there)."""
+
+    kernel: Literal["cubic", "wendland_c2"] = "cubic"
+    h_factor: float = 1.2
+    kernel_correction: bool = True
+    av_alpha: float = 1.0
+    av_beta: float = 0.0
+    artificial_stress_eps: float = 0.0
+    xsph_eps: float = 0.0
+    cfl: float = 0.3
+    damping_per_s: float = 0.0
+    dtype: Literal["float64", "float32"] = "float64"
+    contact_stiffness_factor: float = Field(1.0, description="penalty k = factor x E_bone x spacing [N/mm]")
+
+
+class OutputSection(_Section):
+    """What is written, and how often (intervals in indenter displacement)."""
+
+    sample_mm: float = Field(0.02, description="force_displacement.csv row interval")
+    checkpoint_mm: float = Field(0.25, description="checkpoint (and resume point) interval")
+    snapshot_mm: float = Field(0.5, description="ParaView particle snapshots")
+    frame_mm: float = Field(0.1, description="video frames of the coronal slice")
+    density_mm: float = Field(2.0, description="microCT-like density volumes and compaction maps")
+    density_voxel_mm: Optional[float] = Field(None, description="voxel of the density volumes (default spacing/2)")
+    smoothing_mm: float = Field(0.3466, description="Gaussian sigma of the compaction maps (study: 20 x 17.33 um)")
+    video: bool = True
+
+    @model_validator(mode="after")
+    def _check(self) -> "OutputSection":
+        for k in ("sample_mm", "checkpoint_mm", "snapshot_mm", "frame_mm", "density_mm", "smoothing_mm"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"{k} = {getattr(self, k)} must be positive")
+        return self
+
+
+class Case(_Section):
+    """One indentation run."""
+
+    name: str = "indentation"
+    specimen: SpecimenSection = SpecimenSection(specimen_row=1)
+    materials: MaterialsSection = MaterialsSection()
+    indenter: IndenterSection = IndenterSection()
+    loading: LoadingSection = LoadingSection()
+    solver: SolverSection = SolverSection()
+    output: OutputSection = OutputSection()
+
+
+def parse_case(data: dict, *, source: str = "case", base_dir: Path | None = None) -> Case:
+    """Validate a case dictionary.
+
+    Args:
+        data: the parsed TOML.
+        source: the file name, for messages.
+        base_dir: relative paths in the case are taken relative to this folder.
+
+    Raises:
+        InputError: naming every invalid key.
+    """
+    try:
+        case = Case.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-after"))
+            msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "extra_forbidden":
+                msg = "unknown key (check the spelling; `bonesph run --example flat` lists every key)"
+            lines.append(f"{loc or '(top level)'}: {msg}")
+        raise InputError(f"{source}: invalid case\n    " + "\n    ".join(lines),
+                         "fix the keys above; every key and its unit is in `bonesph run --example flat`") from None
+    if base_dir is not None:
+        case = _absolute_paths(case, base_dir)
+    return case
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and validate a case file (TOML).
+
+    Raises:
+        InputError: a missing or unreadable file, TOML syntax errors, invalid keys.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"case file {path} does not exist", "give the path of a .toml case "
+                         "(`bonesph run --example flat > case.toml` writes one)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}", "fix the syntax at that line") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file", "give a TOML case file") from None
+    return parse_case(data, source=str(path), base_dir=path.parent)
+
+
+def _absolute_paths(case: Case, base: Path) -> Case:
+    spec = case.specimen
+    upd = {}
+    for key in ("path", "specimens_csv"):
+        v = getattr(spec, key)
+        if v is not None and not Path(v).is_absolute():
+            upd[key] = str((base / v).resolve())
+    mats = case.materials
+    if mats.file is not None and not Path(mats.file).is_absolute():
+        mats = mats.model_copy(update={"file": str((base / mats.file).resolve())})
+    return case.model_copy(update={"specimen": spec.model_copy(update=upd), "materials": mats})
+
+
+# ------------------------------------------------------------------------------- TOML out
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_table(d: dict, prefix: str, out: list[str]) -> None:
+    scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and v is not None}
+    tables = {k: v for k, v in d.items() if isinstance(v, dict)}
+    if prefix and (scalars or not tables):
+        out.append(f"\n[{prefix}]")
+    for k, v in scalars.items():
+        out.append(f"{k} = {_toml_value(v)}")
+    for k, v in tables.items():
+        _toml_table(v, f"{prefix}.{k}" if prefix else k, out)
+
+
+def resolved_toml(case: Case, header: str = "") -> str:
+    """The case as TOML with every default filled in (unset optional keys are left out)."""
+    out = [f"# {line}" if line else "#" for line in header.splitlines()]
+    _toml_table(case.model_dump(mode="python"), "", out)
+    return "\n".join(out).lstrip("\n") + "\n"
+
+
+_EXAMPLE = """\
+# bonesph case: {title}
+# Run it with `bonesph run case.toml --out run-folder`. Units are in the key names
+# (mm, MPa, N, s, t/mm^3, deg); a value may also be a string with a unit of the same
+# kind, e.g. diameter_mm = "0.5 cm" or youngs_modulus_mpa = "0.3 GPa".
+name = "{name}"
+
+[specimen]
+source = "synthetic"        # "synthetic" (made to order), "scan" (microCT volume), "file" (bonesph specimen .h5)
+specimen_row = 1            # the morphometry of row 1 of ../shared/data/specimens.csv ...
+# bv_tv = 0.1788            # ... or give the targets yourself (BV/TV [-], Tb.Th and Tb.Sp [mm])
+# tb_th_mm = 0.22
+# tb_sp_mm = 0.54
+size_mm = [10.0, 10.0, 20.0] # block X Y Z [mm]; z is the indentation axis (the study's block)
+seed = 0                    # same seed -> the same bone, bit for bit
+voxel_size_mm = 0.03466     # generated voxel (twice the study's 17.33 um)
+pool = 4                    # n x n x n voxel groups -> one particle (4 x 0.03466 = the study's 0.1386 mm)
+fill_fraction = 0.5         # a group with more bone than this becomes a particle
+resin_mm = 1.0              # epoxy jacket on the four sides [mm]
+resin_bottom = false
+# For a scan instead:
+# source = "scan"
+# path = "scan.nrrd"        # NRRD, NIfTI, MHD, DICOM folder, TIFF, SkyScan folder, .mat, .npy
+# window = [75, 255]        # greyscale window counted as bone (the study: 75-255 on 8 bit), or otsu = true
+# voxel_size_mm = 0.01733   # only if the file's header has none
+# pool = 8                  # the study's 8 x 8 x 8 groups
+
+[materials.bone]            # softened von Mises (SPEC section 3, the study's calibrated values)
+youngs_modulus_mpa = 300.0
+poisson_ratio = 0.3
+density_t_per_mm3 = 1.9e-9  # 1.9 g/cm^3 (assumption: the study gives none)
+yield_stress_mpa = 5.0
+fracture_strain = 0.5       # softening from f_y at eps_y = f_y/E down to f_r at eps_f
+residual_stress_mpa = 1.0
+# curve = [[0.01667, 5.0], [0.2, 3.0], [0.5, 1.0]]  # any tabulated uniaxial curve from the yield point
+
+[materials.resin]           # epoxy putty (assumption: the study gives no properties)
+youngs_modulus_mpa = 2000.0
+poisson_ratio = 0.35
+density_t_per_mm3 = 1.7e-9
+
+[indenter]
+tip = "{tip}"               # "flat" or "cone"
+diameter_mm = 5.0
+vertex_angle_deg = 55.0     # full included angle of the cone (used when tip = "cone")
+friction = 0.15             # Coulomb, indenter-bone (the study)
+# centre_xy_mm = [5.0, 5.0] # default: the centre of the bone block
+# start_gap_mm = 0.07       # tip above the open face at the start (default half a particle spacing)
+
+[loading]
+depth_mm = 10.0             # indenter travel [mm] (the study: 10)
+support = "fixed"           # bottom face: "fixed" (the study) or "roller" (v_z = 0 only)
+speed_fraction = 0.01       # quasi-static: indenter speed = this x the bone's P-wave speed ...
+# speed_mm_s = 4000.0       # ... or a speed of your own
+# resin_mass_scaling = 9.0  # default: the resin's wave speed brought down to the bone's
+kinetic_limit = 0.05        # warn when kinetic energy exceeds this fraction of internal energy
+zero_force_n = 5.0          # the displacement is re-zeroed where the force first reaches this (the study)
+ramp_mm = 0.1               # the speed ramps up smoothly over this travel
+
+[solver]
+kernel = "cubic"            # or "wendland_c2"
+h_factor = 1.2              # h = h_factor x spacing
+kernel_correction = true    # Randles-Libersky gradient correction (thin struts: see docs)
+av_alpha = 1.0              # Monaghan artificial viscosity
+artificial_stress_eps = 0.0 # Gray-Monaghan-Swift artificial stress (0 = off)
+cfl = 0.3
+dtype = "float64"           # or "float32"
+
+[output]
+sample_mm = 0.02            # force_displacement.csv row every ... of travel
+checkpoint_mm = 0.25        # checkpoint (resume point)
+snapshot_mm = 0.5           # ParaView snapshots (snapshots.pvd)
+frame_mm = 0.1              # video frames
+density_mm = 2.0            # density volumes (TIFF) and compaction maps (the study: every 2 mm)
+smoothing_mm = 0.3466       # Gaussian sigma of the compaction maps (20 voxels of 17.33 um)
+video = true
+"""
+
+
+def example_case(tip: str) -> str:
+    """A commented example case for a 'flat' or 'cone' tip (the study's settings)."""
+    if tip not in ("flat", "cone"):
+        raise InputError(f"--example {tip!r} is unknown", "choose --example flat or --example cone")
+    title = ("the study's flat-ended 5 mm rod, 10 mm into specimen 1" if tip == "flat"
+             else "the study's 55-degree conical 5 mm rod, 10 mm into specimen 4")
+    text = _EXAMPLE.format(title=title, name=f"study-{tip}", tip=tip)
+    if tip == "cone":
+        text = text.replace("specimen_row = 1            # the morphometry of row 1",
+                            "specimen_row = 4            # the morphometry of row 4")
+    return text

@@ -1,0 +1,131 @@
+"""The run's pictures: force-displacement curve, compaction contour maps, the video of the
+coronal slice, and the demo's side-by-side comparison. All written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bonesph.io.atomic import atomic_path
+
+__all__ = ["plot_force_curve", "plot_compaction_map", "write_video", "plot_comparison", "COMPACTION_LIMIT"]
+
+#: colour range of the compaction maps: +- this relative-density change [-]
+COMPACTION_LIMIT = 0.3
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path, dpi: int = 120) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+
+
+def plot_force_curve(path: Path, displacement, force, processed: dict, *, title: str) -> None:
+    """Force vs indenter displacement, with the re-zeroing point and the 1 mm samples."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    ax.plot(displacement, force, lw=1.2, color="C0", label="simulation")
+    d0 = processed.get("zero_at_displacement_mm")
+    if d0 is not None:
+        ax.axvline(d0, color="0.6", lw=0.8, ls="--", label=f"F = {processed['zero_force_n']:g} N (D = 0)")
+        pts = processed["forces_at_mm"]
+        if pts:
+            ax.plot([d0 + p["displacement_mm"] for p in pts], [p["force_n"] for p in pts], "o", ms=4, color="C3",
+                    label="every 1 mm after re-zeroing")
+    ax.set(xlabel="indenter displacement past the open face [mm]", ylabel="force [N]", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _map(ax, delta_xz: np.ndarray, extent, limit: float):
+    """One contour map of a coronal slice [z, x] (NaN = indenter)."""
+    levels = np.linspace(-limit, limit, 13)
+    z = np.clip(delta_xz, -limit, limit)
+    nz, nx = delta_xz.shape
+    x0, x1, z0, z1 = extent
+    xs = np.linspace(x0, x1, nx, endpoint=False) + 0.5 * (x1 - x0) / nx
+    zs = np.linspace(z0, z1, nz, endpoint=False) + 0.5 * (z1 - z0) / nz
+    ax.set_facecolor("0.55")  # the indenter (masked voxels) shows grey
+    cs = ax.contourf(xs, zs, np.ma.masked_invalid(z), levels=levels, cmap="RdBu_r", extend="both")
+    ax.contour(xs, zs, np.ma.masked_invalid(z), levels=levels[::2], colors="k", linewidths=0.3)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(z1, z0)
+    ax.set_aspect("equal")
+    return cs
+
+
+def plot_compaction_map(path: Path, delta_xz: np.ndarray, extent, *, title: str, limit: float = COMPACTION_LIMIT):
+    """Contour map of the relative-density change on the coronal slice."""
+    plt = _plt()
+    nz, nx = delta_xz.shape
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    fig, ax = plt.subplots(figsize=(4.6, min(9.0, 1.0 + 3.6 * aspect)))
+    cs = _map(ax, delta_xz, extent, limit)
+    fig.colorbar(cs, ax=ax, label="relative density change [-]", shrink=0.8)
+    ax.set(xlabel="x [mm]", ylabel="z [mm] (indentation axis)", title=title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def write_video(path: Path, frames: list[np.ndarray], depths: list[float], extent, *, title: str,
+                limit: float = COMPACTION_LIMIT, fps: int = 8) -> None:
+    """An animated GIF of the coronal compaction slice over the run (Pillow, no ffmpeg)."""
+    from PIL import Image
+
+    plt = _plt()
+    images = []
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    for f, d in zip(frames, depths):
+        fig, ax = plt.subplots(figsize=(3.6, min(7.0, 0.8 + 2.8 * aspect)))
+        cs = _map(ax, f, extent, limit)
+        fig.colorbar(cs, ax=ax, shrink=0.8)
+        ax.set(xlabel="x [mm]", ylabel="z [mm]", title=f"{title}\ndepth {d:.2f} mm")
+        fig.tight_layout()
+        fig.canvas.draw()
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]))
+        plt.close(fig)
+    if not images:
+        return
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+
+
+def plot_comparison(path: Path, runs: list[dict]) -> None:
+    """The demo's figure: both force curves, and each run's final compaction map.
+
+    Args:
+        runs: dicts with 'label', 'displacement', 'force', 'delta_xz', 'extent'.
+    """
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 5.2))
+    gs = fig.add_gridspec(1, 1 + len(runs), width_ratios=[1.6] + [1] * len(runs))
+    ax = fig.add_subplot(gs[0])
+    for k, r in enumerate(runs):
+        ax.plot(r["displacement"], r["force"], color=f"C{k}", label=r["label"])
+    ax.set(xlabel="indenter displacement past the open face [mm]", ylabel="force [N]",
+           title="force-displacement")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    cs = None
+    for k, r in enumerate(runs):
+        a = fig.add_subplot(gs[k + 1])
+        cs = _map(a, r["delta_xz"], r["extent"], COMPACTION_LIMIT)
+        a.set(title=f"{r['label']}: compaction\nat {r['depth']:.1f} mm", xlabel="x [mm]",
+              ylabel="z [mm]" if k == 0 else None)
+    if cs is not None:
+        fig.colorbar(cs, ax=fig.axes[1:], label="relative density change [-]", shrink=0.8)
+    _save(fig, path)
+    plt.close(fig)

@@ -1,0 +1,517 @@
+"""``bonesph run``: one indentation experiment, start to finish, into a run folder.
+
+The run folder (everything written atomically or row by row, so a kill leaves what was
+written readable; ``--resume`` continues from the last checkpoint):
+
+    case.toml                the case as resolved (every default filled in)
+    run.json                 status (running / complete / failed / interrupted),
+                             versions, device, wall time, derived settings
+    specimen.h5              the particle specimen the run used
+    force_displacement.csv   one row every output.sample_mm (FORCE_COLUMNS)
+    checkpoint.h5            state at the last checkpoint
+    snapshots/*.vtp + snapshots.pvd   ParaView particle snapshots
+    density/density_DDmm.tif microCT-like apparent density [g/cm^3], float32 [z, y, x]
+    compaction/compaction_DDmm.png    coronal contour maps of the density change
+    frames/                  the coronal slices of the video
+    force_displacement.png, compaction.gif, summary.json (at the end)
+
+A resumed run gives the force curve of an uninterrupted one: the neighbour lists are
+rebuilt at every checkpoint in both, so both sum the same pairs in the same order.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from bonesph import __version__
+from bonesph.errors import InputError
+from bonesph.experiment.case import Case, load_case, resolved_toml
+from bonesph.experiment.records import ForceLog, load_checkpoint, read_force_log, save_checkpoint, write_json
+
+__all__ = ["run_case", "RunInterrupted", "summarise"]
+
+
+class RunInterrupted(RuntimeError):
+    """The run was stopped (Ctrl-C, SIGTERM, or a step limit); its checkpoint stands."""
+
+
+def _versions() -> dict:
+    import numba
+    import scipy
+
+    return {"bonesph": __version__, "python": sys.version.split()[0], "numpy": np.__version__,
+            "scipy": scipy.__version__, "numba": numba.__version__}
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt inside the loop, so the run record is updated."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (Dask workers): leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+class _Stepper:
+    """The same physics on CPU (bonesph.sph.solver.step) or GPU (GpuSolver, state
+    downloaded only when outputs need the arrays)."""
+
+    def __init__(self, model, state, device: str) -> None:
+        self.model, self.state, self.device = model, state, device
+        self.gpu = None
+        if device == "cuda":
+            from bonesph.sph.gpu import GpuSolver
+
+            self.gpu = GpuSolver(model, state)
+
+    def step(self) -> None:
+        if self.gpu is not None:
+            self.gpu.step()
+        else:
+            from bonesph.sph.solver import step
+
+            step(self.model, self.state)
+
+    def sync(self) -> None:
+        """Make the host state's arrays current."""
+        if self.gpu is not None:
+            self.gpu.download(self.state)
+
+    def check(self) -> None:
+        from bonesph.sph.solver import check_state
+
+        check_state(self.model, self.state)
+
+    def reset_neighbours(self) -> None:
+        """Drop the neighbour lists (rebuilt on the next step): a resumed run rebuilds
+        them at the same step, so both runs sum the same pairs in the same order."""
+        self.state.cache.clear()
+
+
+class _Reporter:
+    """A rich bar (depth, force, steps/s, time left) on a terminal, log lines elsewhere."""
+
+    def __init__(self, name: str, travel_mm: float, echo: Callable[[str], None], stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.name, self.total, self.echo = name, travel_mm, echo
+        self.bar = None
+        self.last_log = -1.0
+        self.t_last = time.perf_counter()
+
+    def __enter__(self):
+        if self.stream.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                                TextColumn("{task.fields[depth]:6.3f} / {task.total:.2f} mm"),
+                                TextColumn("F {task.fields[force]:8.2f} N"),
+                                TextColumn("{task.fields[rate]:6.0f} steps/s"), TimeRemainingColumn(),
+                                console=Console(file=self.stream), transient=True)
+            self.bar.__enter__()
+            self.task = self.bar.add_task(self.name, total=self.total, depth=0.0, force=0.0, rate=0.0)
+        return self
+
+    def update(self, travel: float, depth: float, force: float, rate: float, eta_s: float) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=travel, depth=depth, force=force, rate=rate)
+            return
+        frac = travel / self.total if self.total else 1.0
+        now = time.perf_counter()
+        if frac - self.last_log >= 0.05 or now - self.t_last > 60:
+            self.last_log, self.t_last = frac, now
+            print(f"[bonesph] {self.name}: depth {depth:6.3f} mm ({100 * frac:5.1f} %), force {force:8.2f} N, "
+                  f"{rate:6.0f} steps/s, {eta_s / 60:5.1f} min left", file=self.stream, flush=True)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+        return False
+
+
+def _fresh_progress(case: Case, gap: float) -> dict:
+    o = case.output
+    return {"rows": 0, "next_sample": -gap, "next_checkpoint": o.checkpoint_mm, "next_snapshot": 0.0,
+            "next_frame": 0.0, "next_density": 0.0, "snapshots": [], "frames": [], "density": [],
+            "zeroed": False, "ke_ratio_max": 0.0, "ke_samples_over": 0, "ke_samples": 0, "ke_warned": False,
+            "wall_s": 0.0, "steps_run": 0}
+
+
+def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool = False,
+             echo: Callable[[str], None] = print, command: str = "", max_steps: int | None = None,
+             specimen=None) -> dict:
+    """Run the case into ``out`` (see the module docstring) and return the summary.
+
+    Args:
+        case: the validated case.
+        out: run folder.
+        device: 'cpu' or 'cuda'.
+        resume: continue the unfinished run in ``out`` from its checkpoint.
+        echo: where messages go.
+        command: the command line, for the record.
+        max_steps: stop (as if killed) after this many steps of this call (tests).
+        specimen: use this particle specimen instead of building the case's (the demo
+            runs two tips on one specimen); it is saved in the run folder.
+
+    Raises:
+        InputError: bad case or run folder (before any computing).
+        RunInterrupted: stopped by a signal or max_steps; resume with ``resume=True``.
+        bonesph.sph.solver.SolverError: the run went unstable (recorded in run.json).
+    """
+    from bonesph.experiment.assemble import build_experiment, build_specimen, precheck
+    from bonesph.io.specimen_file import load_specimen, save_specimen
+    from bonesph.sph.solver import initial_state, set_device
+
+    out = Path(out)
+    record_path = out / "run.json"
+    ckpt_path = out / "checkpoint.h5"
+    if resume:
+        if not ckpt_path.exists():
+            raise InputError(f"{out} holds no checkpoint to resume", "run without --resume to start the run")
+        saved = load_case(out / "case.toml")
+        if saved.model_dump() != case.model_dump():
+            raise InputError(f"the case differs from the one the run in {out} started with",
+                             f"resume with the run's own case: bonesph run {out / 'case.toml'} --out {out} --resume")
+        import json
+
+        rec = json.loads(record_path.read_text()) if record_path.exists() else {}
+        if rec.get("status") == "complete":
+            echo(f"{out}: the run is already complete")
+            return json.loads((out / "summary.json").read_text())
+    elif record_path.exists() or ckpt_path.exists():
+        raise InputError(f"{out} already holds a run", "choose another --out, delete that folder, or continue an "
+                         "unfinished run with --resume")
+    precheck(case)
+    set_device(device)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    record = {"status": "running", "name": case.name, "command": command, "device": device,
+              "versions": _versions(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    if not resume:
+        from bonesph.io.atomic import atomic_path
+
+        with atomic_path(out / "case.toml") as tmp:
+            tmp.write_text(resolved_toml(case, header=f"bonesph {__version__} case, as resolved\n{command}"),
+                           encoding="utf-8")
+    write_json(record_path, record)
+    try:
+        if (out / "specimen.h5").exists():
+            spec = load_specimen(out / "specimen.h5")
+        else:
+            if specimen is None:
+                from bonesph.io.progress import progress_reporter
+
+                with progress_reporter("building the specimen") as update:
+                    specimen = build_specimen(case, progress=update, command=command)
+            spec = specimen
+            save_specimen(out / "specimen.h5", spec)
+        exp = build_experiment(case, spec)
+    except BaseException as exc:
+        record.update(status="failed", error=str(exc))
+        write_json(record_path, record)
+        raise
+    record["derived"] = exp.derived
+    write_json(record_path, record)
+    m = exp.model
+    per = exp.derived
+    echo(f"{case.name}: {per['particles']} particles ({per['bone_particles']} bone, {per['resin_particles']} "
+         f"resin), spacing {per['spacing_mm']:.4f} mm; {case.indenter.tip} tip {case.indenter.diameter_mm:g} mm, "
+         f"{case.loading.depth_mm:g} mm deep at {exp.speed_mm_s:.4g} mm/s ({100 * per['speed_over_bone_wave_speed']:.2g} "
+         f"% of the bone's wave speed), resin mass scaling {exp.resin_mass_scaling:.3g}")
+    post = _Post(case, exp, out)
+    if resume:
+        state, prog = load_checkpoint(ckpt_path)
+        echo(f"resuming at depth {state.indenter_offset_mm - exp.start_gap_mm:.3f} mm (step {state.step})")
+        post.trim(prog)
+    else:
+        state = initial_state(m)
+        prog = _fresh_progress(case, exp.start_gap_mm)
+    log = ForceLog(out / "force_displacement.csv", keep_rows=prog["rows"] if resume else None)
+    stepper = _Stepper(m, state, device)
+    status = "complete"
+    try:
+        with _sigterm_as_interrupt(), _Reporter(case.name, exp.travel_mm, echo) as rep:
+            _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    except RunInterrupted:
+        status = "interrupted"
+    except Exception as exc:
+        record.update(status="failed", error=str(exc), wall_s=prog["wall_s"] + time.perf_counter() - t_start)
+        write_json(record_path, record)
+        log.close()
+        raise
+    finally:
+        log.close()
+    prog_wall = prog["wall_s"]
+    if status == "interrupted":
+        record.update(status="interrupted", wall_s=prog_wall,
+                      note="stopped; continue with --resume (from the last checkpoint)")
+        write_json(record_path, record)
+        raise RunInterrupted(f"run stopped at step {state.step}; continue it with --resume")
+    summary = summarise(case, exp, out, prog, state)
+    record.update(status="complete", wall_s=prog_wall, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    write_json(record_path, record)
+    return summary
+
+
+def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) -> None:
+    from bonesph.sph.solver import energy_balance
+
+    st = stepper.state
+    o, lo = case.output, case.loading
+    gap, travel = exp.start_gap_mm, exp.travel_mm
+    t_seg = time.perf_counter()
+    steps_seg = 0
+    t_wall0 = prog["wall_s"]
+    calls = 0
+    while True:
+        d = st.indenter_offset_mm - gap
+        done = st.indenter_offset_mm >= travel - 1e-12
+        need_arrays = d >= prog["next_frame"] or d >= prog["next_snapshot"] or d >= prog["next_density"] \
+            or d >= prog["next_checkpoint"] or done
+        if d >= prog["next_sample"] or done:
+            e = energy_balance(st)
+            log.append({"step": st.step, "time_s": st.t, "displacement_mm": d, "force_N": st.indenter_force_n,
+                        "n_contact": st.n_contact, "kinetic_mJ": e["kinetic"], "internal_mJ": e["internal"],
+                        "plastic_mJ": e["plastic_dissipation"], "viscous_mJ": e["viscous_dissipation"],
+                        "friction_mJ": e["friction_dissipation"], "external_mJ": e["external_work"],
+                        "balance_error_rel": e["balance_error_rel"]})
+            prog["rows"] = log.rows
+            while prog["next_sample"] <= d:
+                prog["next_sample"] += o.sample_mm
+            _kinetic_check(prog, st, e, lo, echo, d, exp.derived["spacing_mm"])
+        if need_arrays:
+            stepper.sync()
+            stepper.check()
+            post.outputs(st, d, prog, done)
+            if d >= prog["next_checkpoint"] or done:
+                while prog["next_checkpoint"] <= d:
+                    prog["next_checkpoint"] += o.checkpoint_mm
+                prog["wall_s"] = t_wall0 + time.perf_counter() - t_start
+                stepper.reset_neighbours()
+                save_checkpoint(Path(post.out) / "checkpoint.h5", st, prog)
+        if done:
+            prog["wall_s"] = t_wall0 + time.perf_counter() - t_start
+            return
+        if max_steps is not None and calls >= max_steps:
+            prog["wall_s"] = t_wall0 + time.perf_counter() - t_start
+            raise RunInterrupted("max_steps reached")
+        stepper.step()
+        calls += 1
+        steps_seg += 1
+        prog["steps_run"] += 1
+        if st.step % 100 == 0 and stepper.gpu is None:
+            stepper.check()
+        if steps_seg % 20 == 0:
+            now = time.perf_counter()
+            rate = steps_seg / max(now - t_seg, 1e-9)
+            per_step = max(st.dt * max(st.indenter_speed, 1e-300), 1e-300)
+            eta = (travel - st.indenter_offset_mm) / per_step / max(rate, 1e-9)
+            rep.update(st.indenter_offset_mm, st.indenter_offset_mm - gap, st.indenter_force_n, rate, eta)
+            if now - t_seg > 30:
+                t_seg, steps_seg = now, 0
+
+
+def _kinetic_check(prog: dict, st, e: dict, lo, echo, d: float, spacing: float) -> None:
+    """Kinetic / internal energy once the indenter bears on the bone (the force past the
+    re-zeroing threshold, or the tip one particle spacing into the bone, whichever comes
+    first; the first touch itself is an impact): the quasi-static check."""
+    if not prog["zeroed"]:
+        if (st.indenter_force_n >= lo.zero_force_n or d >= spacing) and e["internal"] > 0:
+            prog["zeroed"] = True
+        else:
+            return
+    ratio = e["kinetic"] / e["internal"] if e["internal"] > 0 else math.inf
+    prog["ke_samples"] += 1
+    prog["ke_ratio_max"] = max(prog["ke_ratio_max"], ratio)
+    if ratio > lo.kinetic_limit:
+        prog["ke_samples_over"] += 1
+        if not prog["ke_warned"]:
+            prog["ke_warned"] = True
+            echo(f"warning: kinetic energy is {100 * ratio:.1f} % of the internal energy at depth {d:.3f} mm "
+                 f"(limit {100 * lo.kinetic_limit:g} %): the loading is not quasi-static there; lower "
+                 "loading.speed_fraction")
+
+
+class _Post:
+    """Outputs that need the particle arrays: snapshots, video frames, density volumes."""
+
+    def __init__(self, case: Case, exp, out: Path) -> None:
+        from bonesph.analysis.compaction import deposit
+
+        self.case, self.exp, self.out = case, exp, Path(out)
+        m = exp.model
+        spec = exp.specimen
+        self.bone = m.materials[0].idx
+        self.tissue = float(m.rho0[self.bone[0]]) if self.bone.size else 1.0
+        self.grid = _density_grid(case, exp)
+        self.rho0 = deposit(m.x0[self.bone], m.mass[self.bone], self.grid)
+        self.axis_xy = tuple(exp.derived["indenter_centre_xy_mm"])
+        from bonesph.analysis.compaction import coronal_index
+
+        self.j = coronal_index(self.grid, self.axis_xy[1])
+        self.extent = _extent(self.grid)
+
+    # ------------------------------------------------------------------ the fields
+    def delta(self, st) -> np.ndarray:
+        """Smoothed relative-density change [z, y, x], NaN inside the indenter."""
+        from bonesph.analysis.compaction import compaction_delta, deposit, outside_indenter
+
+        m = self.exp.model
+        rho = deposit(st.x[self.bone], m.mass[self.bone], self.grid)
+        keep = outside_indenter(self.grid, m.loading.indenter, st.indenter_offset_mm)
+        return compaction_delta(rho, self.rho0, keep, tissue_density=self.tissue,
+                                sigma_mm=self.case.output.smoothing_mm, voxel_mm=self.grid.voxel_mm), rho
+
+    def trim(self, prog: dict) -> None:
+        """After a resume: remove the video frames written after the checkpoint (the
+        snapshots and density volumes written after it are overwritten as the run
+        passes their depths again)."""
+        keep = {f["file"] for f in prog["frames"]}
+        for f in (self.out / "frames").glob("frame_*.npy"):
+            if f.name not in keep:
+                f.unlink()
+
+    def outputs(self, st, d: float, prog: dict, done: bool) -> None:
+        o = self.case.output
+        delta = None
+        if o.video and ((d >= prog["next_frame"] and d >= 0) or done):
+            delta, _ = self.delta(st)
+            name = f"frame_{len(prog['frames']):04d}.npy"
+            (self.out / "frames").mkdir(exist_ok=True)
+            from bonesph.io.atomic import atomic_path
+
+            with atomic_path(self.out / "frames" / name) as tmp:
+                np.save(tmp, np.stack([delta[:, self.j, :].astype(np.float32)]))
+            prog["frames"].append({"file": name, "depth_mm": d})
+            while prog["next_frame"] <= d:
+                prog["next_frame"] += o.frame_mm
+        if (d >= prog["next_snapshot"] and d >= 0) or done:
+            self.snapshot(st, d, prog)
+            while prog["next_snapshot"] <= d:
+                prog["next_snapshot"] += o.snapshot_mm
+        if (d >= prog["next_density"] and d >= 0) or done:
+            if delta is None:
+                delta, _ = self.delta(st)
+            self.density_outputs(st, d, delta, prog)
+            while prog["next_density"] <= d:
+                prog["next_density"] += o.density_mm
+
+    def snapshot(self, st, d: float, prog: dict) -> None:
+        from bonesph.io.vtk import write_pvd, write_vtp
+
+        m = self.exp.model
+        sig = st.sig.astype(np.float64)
+        dev = sig - np.trace(sig, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+        vm = np.sqrt(1.5 * (dev * dev).sum(axis=(1, 2)))
+        mat_id = np.zeros(m.n, np.uint8)
+        for k, b in enumerate(m.materials):
+            mat_id[b.idx] = 0 if b.name == "bone" else 1
+        eps_p = st.mat[:, 0].astype(np.float64) if st.mat.shape[1] else np.zeros(m.n)
+        name = f"snapshot_{len(prog['snapshots']):04d}.vtp"
+        write_vtp(self.out / "snapshots" / name, st.x, {
+            "particle_id": m.original_index.astype(np.int64), "material_id": mat_id,
+            "velocity_mm_s": st.v.astype(np.float64), "displacement_mm": (st.x - m.x0).astype(np.float64),
+            "stress_MPa": sig, "von_mises_MPa": vm, "pressure_MPa": -np.trace(sig, axis1=1, axis2=2) / 3,
+            "eq_plastic_strain": eps_p, "density_change": (st.rho / m.rho0 - 1).astype(np.float64)})
+        prog["snapshots"].append({"file": f"snapshots/{name}", "depth_mm": d, "time_s": st.t})
+        write_pvd(self.out / "snapshots.pvd", [(s["depth_mm"], s["file"]) for s in prog["snapshots"]])
+
+    def density_outputs(self, st, d: float, delta: np.ndarray, prog: dict) -> None:
+        import tifffile
+
+        from bonesph.analysis.compaction import G_PER_CM3, deposit, figure_of_merit
+        from bonesph.experiment.figures import plot_compaction_map
+        from bonesph.io.atomic import atomic_path
+
+        m = self.exp.model
+        rho = deposit(st.x[self.bone], m.mass[self.bone], self.grid)
+        tag = f"{d:05.2f}mm"
+        (self.out / "density").mkdir(exist_ok=True)
+        v = self.grid.voxel_mm
+        with atomic_path(self.out / "density" / f"density_{tag}.tif") as tmp:
+            tifffile.imwrite(tmp, (rho * G_PER_CM3).astype(np.float32), imagej=True,
+                             resolution=(1.0 / v, 1.0 / v),
+                             metadata={"spacing": v, "unit": "mm", "axes": "ZYX",
+                                       "Info": f"bonesph apparent density [g/cm^3] at depth {d:.3f} mm; "
+                                               f"origin {list(self.grid.origin_mm)} mm"})
+        tip_z = d  # the tip's depth below the open face
+        fom = figure_of_merit(delta, self.grid, centre_xy=self.axis_xy, radius_mm=0.5 * self.case.indenter.diameter_mm,
+                              tip_z_mm=tip_z)
+        fom["depth_mm"] = d
+        prog["density"].append(fom)
+        plot_compaction_map(self.out / "compaction" / f"compaction_{tag}.png", delta[:, self.j, :], self.extent,
+                            title=f"{self.case.name}: density change\ndepth {d:.2f} mm (coronal, y = "
+                                  f"{self.axis_xy[1]:.2f} mm)")
+
+
+def _density_grid(case: Case, exp):
+    """The density-volume grid over the bone block (voxel: output.density_voxel_mm or
+    half a particle spacing)."""
+    from bonesph.analysis.compaction import DensityGrid
+
+    box = exp.specimen.bone_box_mm
+    return DensityGrid.over_box(box[0], box[1], case.output.density_voxel_mm or 0.5 * exp.derived["spacing_mm"])
+
+
+def _extent(grid) -> tuple[float, float, float, float]:
+    """(x0, x1, z0, z1) of a grid's coronal plane [mm]."""
+    return (grid.origin_mm[0], grid.origin_mm[0] + grid.shape_zyx[2] * grid.voxel_mm,
+            grid.origin_mm[2], grid.origin_mm[2] + grid.shape_zyx[0] * grid.voxel_mm)
+
+
+def summarise(case: Case, exp, out: Path, prog: dict, state) -> dict:
+    """summary.json, force_displacement.png and the video, from the run folder."""
+    from bonesph.analysis.curve import processed_curve
+    from bonesph.experiment.figures import plot_force_curve, write_video
+
+    out = Path(out)
+    log = read_force_log(out / "force_displacement.csv")
+    proc = processed_curve(log["displacement_mm"], log["force_N"], zero_force_n=case.loading.zero_force_n)
+    plot_force_curve(out / "force_displacement.png", log["displacement_mm"], log["force_N"], proc,
+                     title=f"{case.name}: {case.indenter.tip} tip, {case.indenter.diameter_mm:g} mm")
+    if case.output.video and prog["frames"]:
+        frames = [np.load(out / "frames" / f["file"])[0] for f in prog["frames"]]
+        write_video(out / "compaction.gif", frames, [f["depth_mm"] for f in prog["frames"]],
+                    _extent(_density_grid(case, exp)), title=f"{case.name}")
+    steps = int(state.step)
+    wall = prog["wall_s"]
+    final = prog["density"][-1] if prog["density"] else None
+    summary = {
+        "name": case.name, "tip": case.indenter.tip, "diameter_mm": case.indenter.diameter_mm,
+        "depth_mm": case.loading.depth_mm, "particles": exp.derived["particles"],
+        "bone_particles": exp.derived["bone_particles"], "resin_particles": exp.derived["resin_particles"],
+        "steps": steps, "wall_s": wall, "steps_per_s": prog["steps_run"] / wall if wall > 0 else None,
+        "processed_curve": proc,
+        "peak_force_n": proc["peak_force_n"],
+        "forces_at_mm": proc["forces_at_mm"],
+        "compaction": {"definition": "relative-density gain ahead of the tip (r < a, one radius deep) vs "
+                                     "the side annulus (a < r < 2a, open face to tip); bolus_index = "
+                                     "(ahead - side) / (|ahead| + |side|)",
+                       "final": final, "by_depth": prog["density"]},
+        "quasi_static": {"kinetic_limit": case.loading.kinetic_limit, "ke_over_ie_max": prog["ke_ratio_max"],
+                         "samples_checked": prog["ke_samples"], "samples_over_limit": prog["ke_samples_over"],
+                         "checked_from": f"the force first reaching {case.loading.zero_force_n:g} N or the tip "
+                                         "one particle spacing into the bone"},
+        "energy_balance_error_rel": float(log["balance_error_rel"][-1]) if log["balance_error_rel"].size else None,
+        "derived": exp.derived,
+    }
+    write_json(out / "summary.json", summary)
+    return summary
