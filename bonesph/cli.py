@@ -316,11 +316,13 @@ def _report_run(summary: dict, folder: Path) -> None:
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
 ) -> None:
-    """The built-in default case: a synthetic specimen-1-like block -> morphometry -> particles -> files."""
+    """The built-in default case: the study's experiment scaled by 0.4 (a synthetic 4 x 4 x 8 mm block like
+    specimen 1, 2 mm flat and 55-degree conical rods, 4 mm deep), both tips, compared [mm, N]."""
     from bonesph.experiment.demo import run_demo
 
-    run_demo(out, echo=typer.echo)
+    run_demo(out, echo=typer.echo, device=device)
 
 
 def default_specimens_csv() -> Path:

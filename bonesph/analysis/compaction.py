@@ -12,8 +12,10 @@ G*(f m) / G*m with m the mask of voxels outside the indenter, so the empty inden
 not bleed into the map as a false density loss.
 
 Compaction figure of merit: the mean relative-density gain in the cylinder ahead of the
-tip (r < a, z_tip < z < z_tip + a) against the gain in the annulus around the indenter's
-side (a < r < 2 a, 0 < z < z_tip), with a the indenter radius and z_tip the tip depth.
+tip (r < a, z_tip < z < z_tip + a) against the gain in the sleeve around the indenter's
+side (R(z) < r < R(z) + a, 0 < z < z_tip), with a the indenter radius, z_tip the tip
+depth and R(z) the indenter's radius at depth z (a for a flat rod; for a cone of
+half-angle t, min(a, (z_tip - z) tan t), so the sleeve follows the flanks).
 The bolus index (ahead - side) / (|ahead| + |side|) is +1 for compaction only ahead of
 the tip (a flat tip's bolus) and -1 for compaction only at the sides (a cone).
 """
@@ -126,7 +128,8 @@ def coronal_index(grid: DensityGrid, y_mm: float) -> int:
     return int(np.clip(j, 0, grid.shape_zyx[1] - 1))
 
 
-def figure_of_merit(delta: np.ndarray, grid: DensityGrid, *, centre_xy, radius_mm: float, tip_z_mm: float) -> dict:
+def figure_of_merit(delta: np.ndarray, grid: DensityGrid, *, centre_xy, radius_mm: float, tip_z_mm: float,
+                    half_angle_deg: float | None = None) -> dict:
     """Density gain ahead of the tip versus around the side (module docstring).
 
     Args:
@@ -134,6 +137,7 @@ def figure_of_merit(delta: np.ndarray, grid: DensityGrid, *, centre_xy, radius_m
         centre_xy: indenter axis (x, y) [mm].
         radius_mm: indenter radius a [mm].
         tip_z_mm: depth of the tip below the open face z = 0 [mm].
+        half_angle_deg: the cone's half-angle, None for a flat rod.
 
     Returns:
         {"ahead_gain", "side_gain" (mean relative-density change, [-]),
@@ -144,7 +148,11 @@ def figure_of_merit(delta: np.ndarray, grid: DensityGrid, *, centre_xy, radius_m
     r = np.hypot(x - centre_xy[0], y - centre_xy[1])
     a = radius_mm
     ahead = (r < a) & (z > tip_z_mm) & (z < tip_z_mm + a) & np.isfinite(delta)
-    side = (r > a) & (r < 2 * a) & (z > 0) & (z < tip_z_mm) & np.isfinite(delta)
+    if half_angle_deg is None:
+        R = np.full_like(z, a)
+    else:
+        R = np.minimum(a, np.maximum(tip_z_mm - z, 0.0) * np.tan(np.radians(half_angle_deg)))
+    side = (r > R) & (r < R + a) & (z > 0) & (z < tip_z_mm) & np.isfinite(delta)
     g_ahead = float(delta[ahead].mean()) if ahead.any() else 0.0
     g_side = float(delta[side].mean()) if side.any() else 0.0
     denom = abs(g_ahead) + abs(g_side)

@@ -1,10 +1,20 @@
-"""``bonesph demo``: the built-in default case.
+"""``bonesph demo``: the built-in default case, the study's experiment scaled down.
 
-Until the solver lands, the demo runs the specimen stage end to end on a scaled-down
-synthetic block with the morphometry of the reference study's specimen 1 (Kulper et al.
-2017, Table 3: BV/TV 17.88 %, Tb.Th 0.22 mm, Tb.Sp 0.54 mm): generate the bone, measure
-it, pool it into particles with a resin jacket, and write the specimen, a ParaView file,
-the voxel volume, the morphometry and a picture of the block.
+The study (Kulper et al. 2017) pushed 5 mm rods, flat-ended and 55-degree conical, 10 mm
+into 10 x 10 x 20 mm blocks of trabecular bone jacketed in resin. The demo scales the
+block and the indenter by 0.4 so that both runs finish in minutes on a laptop:
+
+- bone: a synthetic 4 x 4 x 8 mm block with the morphometry of the study's specimen 1
+  (BV/TV 17.88 %, Tb.Th 0.22 mm, Tb.Sp 0.54 mm; the trabeculae keep their real size,
+  so the block holds fewer of them), pooled to the study's 0.1386 mm particle spacing;
+- resin jacket: one particle layer (0.14 mm; the study's model had about 0.75 mm);
+- indenters: 2 mm rods, flat and 55-degree conical, friction 0.15, 4 mm deep;
+- material: the study's calibrated softened von Mises bone (SPEC section 3);
+- the re-zeroing force scales with the indenter's area: 5 N x (2/5)^2 = 0.8 N.
+
+It writes ``flat/`` and ``cone/`` run folders (see bonesph.experiment.run), the
+specimen, and ``comparison.png`` (both force curves and both final compaction maps)
+with ``demo_summary.json``.
 """
 
 from __future__ import annotations
@@ -16,94 +26,120 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["run_demo", "DEMO_TARGETS", "DEMO_SIZE_MM"]
+__all__ = ["run_demo", "demo_case", "DEMO_SCALE"]
 
-#: Specimen 1 of Kulper et al. 2017 (Table 3): BV/TV [-], Tb.Th [mm], Tb.Sp [mm].
-DEMO_TARGETS = {"bv_tv": 0.1788, "tb_th_mm": 0.22, "tb_sp_mm": 0.54}
-#: Half the study's 10 x 10 x 20 mm block along each axis (x, y, z) [mm].
-DEMO_SIZE_MM = (5.0, 5.0, 10.0)
+#: Length scale of the demo relative to the study.
+DEMO_SCALE = 0.4
 
 
-def run_demo(out: str | Path, *, echo: Callable[[str], None] = print, seed: int = 0) -> dict:
-    """Build and measure the default synthetic specimen; write its files to ``out``.
+def demo_case(tip: str, *, scale: float = DEMO_SCALE, depth_mm: float | None = None, resin_mm: float = 0.14,
+              seed: int = 0):
+    """The demo's case for a 'flat' or 'cone' tip (the study's geometry times ``scale``)."""
+    from bonesph.experiment.case import parse_case
+
+    d = 5.0 * scale
+    depth = depth_mm if depth_mm is not None else 10.0 * scale
+    data = {
+        "name": f"demo-{tip}",
+        "specimen": {"source": "synthetic", "bv_tv": 0.1788, "tb_th_mm": 0.22, "tb_sp_mm": 0.54,
+                     "size_mm": [10.0 * scale, 10.0 * scale, 20.0 * scale], "seed": seed, "pool": 4,
+                     "resin_mm": resin_mm},
+        "indenter": {"tip": tip, "diameter_mm": d, "vertex_angle_deg": 55.0, "friction": 0.15},
+        "loading": {"depth_mm": depth,
+                    "zero_force_n": 5.0 * scale**2},
+        "output": {"density_mm": min(2.0, 0.5 * depth), "snapshot_mm": 0.5, "frame_mm": 0.1},
+    }
+    return parse_case(data, source="demo")
+
+
+def run_demo(out: str | Path, *, echo: Callable[[str], None] = print, device: str = "cpu",
+             scale: float = DEMO_SCALE, depth_mm: float | None = None) -> dict:
+    """Build the demo specimen, run the flat and the conical indentation, compare them.
 
     Returns:
-        The summary written to ``out/summary.json``.
+        The summary written to ``out/demo_summary.json``.
     """
+    from bonesph.experiment.assemble import build_specimen, precheck
+    from bonesph.experiment.figures import plot_comparison
+    from bonesph.experiment.records import read_force_log, write_json
+    from bonesph.experiment.run import run_case
     from bonesph.io.progress import progress_reporter
-    from bonesph.io.readers import write_nrrd
-    from bonesph.io.specimen_file import save_specimen
-    from bonesph.io.specimen_vtk import export_specimen_vtp
-    from bonesph.specimen.build import PoolingOptions, specimen_from_volume
-    from bonesph.specimen.segmentation import Segmentation
-    from bonesph.specimen.synthetic import BoneTargets, generate
+    from bonesph.io.specimen_file import load_specimen, save_specimen
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    targets = BoneTargets(**DEMO_TARGETS)
-    echo(f"demo: synthetic block {DEMO_SIZE_MM[0]:g} x {DEMO_SIZE_MM[1]:g} x {DEMO_SIZE_MM[2]:g} mm "
-         f"with specimen 1's morphometry (BV/TV {targets.bv_tv * 100:.2f} %, Tb.Th {targets.tb_th_mm} mm, "
-         f"Tb.Sp {targets.tb_sp_mm} mm)")
-    with progress_reporter("generating bone") as update:
-        result = generate(targets, size_mm=DEMO_SIZE_MM, seed=seed, progress=update)
-    t_gen = time.perf_counter() - t0
-    spec = specimen_from_volume(result.volume, Segmentation(lo=1, hi=1, method="binary"),
-                                PoolingOptions(group=4, fill_fraction=0.5, resin_mm=0.5),
-                                morphometry=result.measured,
-                                provenance={"command": "bonesph demo", "seed": seed, "targets": DEMO_TARGETS})
-    save_specimen(out / "specimen.h5", spec)
-    export_specimen_vtp(out / "specimen.vtp", spec)
-    write_nrrd(out / "bone_volume.nrrd", result.volume)
-    _plot_specimen(out / "specimen.png", result.volume, spec)
-    m = result.measured.as_dict() if result.measured is not None else None
-    summary = {"targets": DEMO_TARGETS, "measured": m, "specimen": spec.summary(),
-               "generation_seconds": round(t_gen, 2), "wall_seconds": round(time.perf_counter() - t0, 2)}
-    summary["specimen"].pop("provenance", None)
-    from bonesph.io.atomic import atomic_path
+    cases = {tip: demo_case(tip, scale=scale, depth_mm=depth_mm) for tip in ("flat", "cone")}
+    for c in cases.values():
+        precheck(c)
+    spec_path = out / "specimen.h5"
+    if spec_path.exists():
+        spec = load_specimen(spec_path)
+    else:
+        c = cases["flat"]
+        s = c.specimen
+        echo(f"demo: synthetic {s.size_mm[0]:g} x {s.size_mm[1]:g} x {s.size_mm[2]:g} mm block with specimen 1's "
+             f"morphometry (BV/TV {100 * s.bv_tv:.2f} %, Tb.Th {s.tb_th_mm} mm, Tb.Sp {s.tb_sp_mm} mm)")
+        with progress_reporter("generating bone") as update:
+            spec = build_specimen(c, progress=update, command="bonesph demo")
+        save_specimen(spec_path, spec)
+    m = spec.provenance.get("morphometry")
+    if m:
+        echo(f"measured: BV/TV {100 * m['bv_tv']:.2f} %, Tb.Th {m['tb_th_mm']:.3f} mm, Tb.Sp {m['tb_sp_mm']:.3f} mm")
+    t_spec = time.perf_counter() - t0
+    summaries = {}
+    for tip, c in cases.items():
+        folder = out / tip
+        status = _status(folder)
+        if status is None and folder.exists():  # stopped before its first checkpoint: start it again
+            import shutil
 
-    with atomic_path(out / "summary.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=2))
-    if m is not None:
-        echo(f"measured: BV/TV {m['bv_tv'] * 100:.2f} %, Tb.Th {m['tb_th_mm']:.3f} mm, "
-             f"Tb.Sp {m['tb_sp_mm']:.3f} mm, Tb.N {m['tb_n_per_mm']:.3f} /mm")
-    per = spec.counts_per_material()
-    echo(f"particles: {spec.particle_count} ({per['bone']} bone, {per['resin']} resin), "
-         f"spacing {spec.spacing_mm[0]:.4f} mm")
-    echo(f"wrote {out}/: specimen.h5, specimen.vtp, bone_volume.nrrd, specimen.png, summary.json "
-         f"({summary['wall_seconds']:.1f} s)")
-    return summary
+            shutil.rmtree(folder)
+        if status == "complete":
+            echo(f"{folder}: complete, kept")
+            summaries[tip] = json.loads((folder / "summary.json").read_text())
+            continue
+        summaries[tip] = run_case(c, folder, device=device, resume=status is not None, echo=echo,
+                                  command="bonesph demo", specimen=spec)
+    runs = []
+    for tip, c in cases.items():
+        folder = out / tip
+        log = read_force_log(folder / "force_displacement.csv")
+        frames = sorted((folder / "frames").glob("frame_*.npy"))
+        delta = np.load(frames[-1])[0] if frames else np.zeros((2, 2))
+        box = spec.bone_box_mm
+        runs.append({"label": f"{tip} tip", "displacement": log["displacement_mm"], "force": log["force_N"],
+                     "delta_xz": delta, "extent": (box[0][0], box[1][0], box[0][2], box[1][2]),
+                     "depth": c.loading.depth_mm})
+    plot_comparison(out / "comparison.png", runs)
+    wall = time.perf_counter() - t0
+    demo = {
+        "scale": scale, "specimen_seconds": round(t_spec, 1), "wall_seconds": round(wall, 1),
+        "runs": {tip: {"particles": s["particles"], "steps": s["steps"], "wall_s": s["wall_s"],
+                       "steps_per_s": s["steps_per_s"], "peak_force_n": s["peak_force_n"],
+                       "forces_at_mm": s["forces_at_mm"], "compaction": s["compaction"]["final"],
+                       "ke_over_ie_max": s["quasi_static"]["ke_over_ie_max"]}
+                 for tip, s in summaries.items()},
+    }
+    write_json(out / "demo_summary.json", demo)
+    for tip, s in summaries.items():
+        f = s["compaction"]["final"] or {}
+        pts = ", ".join(f"{p['displacement_mm']:g} mm {p['force_n']:.2f} N" for p in s["forces_at_mm"])
+        echo(f"{tip}: peak {s['peak_force_n']:.2f} N; force at {pts or '-'}; compaction ahead "
+             f"{f.get('ahead_gain', 0):+.3f}, side {f.get('side_gain', 0):+.3f}, bolus index "
+             f"{f.get('bolus_index', 0):+.2f}")
+    echo(f"wrote {out}/: flat/, cone/, comparison.png, demo_summary.json ({wall:.0f} s)")
+    return demo
 
 
-def _plot_specimen(path: Path, volume, spec) -> None:
-    """Three orthogonal slices of the bone volume and a coronal slab of the particles."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from bonesph.io.atomic import atomic_path
-    from bonesph.specimen.model import BONE
-
-    data = volume.data
-    nz, ny, nx = data.shape
-    dz, dy, dx = volume.spacing_mm
-    fig, axes = plt.subplots(1, 4, figsize=(15, 5), gridspec_kw={"width_ratios": [1, 1, 1, 1.15]})
-    axes[0].imshow(data[nz // 2], cmap="gray", extent=(0, nx * dx, ny * dy, 0))
-    axes[0].set(title="axial slice (z = Lz/2)", xlabel="x [mm]", ylabel="y [mm]")
-    axes[1].imshow(data[:, ny // 2, :], cmap="gray", extent=(0, nx * dx, nz * dz, 0))
-    axes[1].set(title="coronal slice (y = Ly/2)", xlabel="x [mm]", ylabel="z [mm] (indentation axis)")
-    axes[2].imshow(data[:, :, nx // 2], cmap="gray", extent=(0, ny * dy, nz * dz, 0))
-    axes[2].set(title="sagittal slice (x = Lx/2)", xlabel="y [mm]", ylabel="z [mm]")
-    pos = spec.positions
-    yc = 0.5 * (spec.bone_box_mm[0][1] + spec.bone_box_mm[1][1])
-    slab = np.abs(pos[:, 1] - yc) < 0.5 * spec.spacing_mm[1] + 1e-9
-    colours = np.where(spec.material_ids[slab] == BONE, 0, 1)
-    axes[3].scatter(pos[slab, 0], pos[slab, 2], c=colours, cmap="coolwarm", s=4, marker="s", vmin=0, vmax=1)
-    axes[3].set(title="particles, one coronal layer\n(blue bone, red resin)", xlabel="x [mm]", ylabel="z [mm]",
-                aspect="equal")
-    axes[3].invert_yaxis()
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+def _status(folder: Path) -> str | None:
+    rec = folder / "run.json"
+    if not rec.exists():
+        return None
+    try:
+        status = json.loads(rec.read_text()).get("status")
+    except (OSError, ValueError):
+        return None
+    if status == "complete" and (folder / "summary.json").exists():
+        return "complete"
+    return status if (folder / "checkpoint.h5").exists() else None

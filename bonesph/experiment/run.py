@@ -453,8 +453,9 @@ class _Post:
                                        "Info": f"bonesph apparent density [g/cm^3] at depth {d:.3f} mm; "
                                                f"origin {list(self.grid.origin_mm)} mm"})
         tip_z = d  # the tip's depth below the open face
-        fom = figure_of_merit(delta, self.grid, centre_xy=self.axis_xy, radius_mm=0.5 * self.case.indenter.diameter_mm,
-                              tip_z_mm=tip_z)
+        ind = self.case.indenter
+        fom = figure_of_merit(delta, self.grid, centre_xy=self.axis_xy, radius_mm=0.5 * ind.diameter_mm,
+                              tip_z_mm=tip_z, half_angle_deg=0.5 * ind.vertex_angle_deg if ind.tip == "cone" else None)
         fom["depth_mm"] = d
         prog["density"].append(fom)
         plot_compaction_map(self.out / "compaction" / f"compaction_{tag}.png", delta[:, self.j, :], self.extent,
@@ -503,7 +504,8 @@ def summarise(case: Case, exp, out: Path, prog: dict, state) -> dict:
         "peak_force_n": proc["peak_force_n"],
         "forces_at_mm": proc["forces_at_mm"],
         "compaction": {"definition": "relative-density gain ahead of the tip (r < a, one radius deep) vs "
-                                     "the side annulus (a < r < 2a, open face to tip); bolus_index = "
+                                     "the sleeve around the indenter's side (R(z) < r < R(z) + a, open face "
+                                     "to tip; R(z) the indenter radius at depth z); bolus_index = "
                                      "(ahead - side) / (|ahead| + |side|)",
                        "final": final, "by_depth": prog["density"]},
         "quasi_static": {"kinetic_limit": case.loading.kinetic_limit, "ke_over_ie_max": prog["ke_ratio_max"],

@@ -1,0 +1,116 @@
+"""The experiment end to end on a small synthetic specimen: both tips, the compaction
+pattern, the run folder, kill-and-resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bonesph.errors import InputError
+
+
+def _case(tip: str, **loading):
+    from bonesph.experiment.case import parse_case
+
+    return parse_case({
+        "name": f"small-{tip}",
+        "specimen": {"source": "synthetic", "bv_tv": 0.25, "tb_th_mm": 0.22, "tb_sp_mm": 0.45,
+                     "size_mm": [3.0, 3.0, 4.0], "resin_mm": 0.14, "seed": 3},
+        "indenter": {"tip": tip, "diameter_mm": 1.2},
+        "loading": {"depth_mm": 1.4, **loading},
+        "output": {"density_mm": 0.7, "snapshot_mm": 0.7, "frame_mm": 0.35, "checkpoint_mm": 0.2},
+    }, source="test")
+
+
+@pytest.fixture(scope="module")
+def specimen():
+    from bonesph.experiment.assemble import build_specimen
+
+    return build_specimen(_case("flat"))
+
+
+@pytest.fixture(scope="module")
+def flat_run(specimen, tmp_path_factory):
+    from bonesph.experiment.run import run_case
+
+    out = tmp_path_factory.mktemp("flat")
+    return out, run_case(_case("flat"), out, specimen=specimen, echo=lambda s: None)
+
+
+def test_run_folder_holds_every_output(flat_run):
+    from bonesph.experiment.records import FORCE_COLUMNS, read_force_log
+    from bonesph.io.vtk import read_vtp
+
+    out, summary = flat_run
+    for name in ("case.toml", "run.json", "specimen.h5", "force_displacement.csv", "force_displacement.png",
+                 "compaction.gif", "summary.json", "snapshots.pvd", "checkpoint.h5"):
+        assert (out / name).is_file(), name
+    assert json.loads((out / "run.json").read_text())["status"] == "complete"
+    assert sorted(p.name for p in (out / "density").glob("*.tif")) == [
+        "density_00.00mm.tif", "density_00.70mm.tif", "density_01.40mm.tif"]
+    assert len(list((out / "compaction").glob("*.png"))) == 3
+    log = read_force_log(out / "force_displacement.csv")
+    assert list(log) == list(FORCE_COLUMNS)
+    assert np.all(np.diff(log["displacement_mm"]) > 0)
+    pos, data = read_vtp(sorted((out / "snapshots").glob("*.vtp"))[-1])
+    for field in ("stress_MPa", "eq_plastic_strain", "density_change", "material_id", "velocity_mm_s"):
+        assert field in data
+    # the energy ledger balances (explicit leapfrog, quasi-static: within 5 %, issue 3 case 9)
+    assert abs(summary["energy_balance_error_rel"]) < 0.05
+    # the bone yields under the punch: plastic dissipation is booked
+    assert log["plastic_mJ"][-1] > 0
+
+
+def test_density_volume_is_micro_ct_like(flat_run, specimen):
+    """The intact volume (depth 0) holds the bone's mass: sum(rho) dV = bone mass."""
+    import tifffile
+
+    out, _ = flat_run
+    rho = tifffile.imread(out / "density" / "density_00.00mm.tif").astype(np.float64) * 1e-9  # g/cm^3 -> t/mm^3
+    voxel = 0.5 * specimen.spacing_mm[0]
+    bone_mass = float(specimen.volumes[specimen.material_ids == 0].sum()) * 1.9e-9
+    # cloud-in-cell drops only the weight beyond the grid's outer voxel centres (half a voxel)
+    assert rho.sum() * voxel**3 == pytest.approx(bone_mass, rel=0.02)
+
+
+def test_flat_tip_compacts_ahead_cone_at_the_sides(flat_run, specimen, tmp_path):
+    """The study's observation (SPEC section 4): a bolus ahead of a flat tip, compaction
+    pushed to the sides by a cone. Same specimen, same depth: the flat tip's bolus index
+    (ahead - side) / (|ahead| + |side|) must be the larger."""
+    from bonesph.experiment.run import run_case
+
+    _, flat = flat_run
+    cone = run_case(_case("cone"), tmp_path / "cone", specimen=specimen, echo=lambda s: None)
+    f, c = flat["compaction"]["final"], cone["compaction"]["final"]
+    assert f["bolus_index"] > c["bolus_index"], (f, c)
+    assert f["ahead_gain"] > 0
+
+
+def test_killed_run_resumes_to_the_same_force_curve(flat_run, specimen, tmp_path):
+    """Stop a run mid-way (as a kill would: after a checkpoint, with more steps done past
+    it), check what it left is readable, resume, and compare with the uninterrupted run.
+    Both rebuild their neighbour lists at every checkpoint, so the curves agree to
+    float64 round-off (1e-9 relative on forces of order 1 N)."""
+    from bonesph.experiment.records import read_force_log
+    from bonesph.experiment.run import RunInterrupted, run_case
+
+    out_ref, _ = flat_run
+    out = tmp_path / "killed"
+    case = _case("flat")
+    with pytest.raises(RunInterrupted):
+        run_case(case, out, specimen=specimen, echo=lambda s: None, max_steps=1500)
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+    partial = read_force_log(out / "force_displacement.csv")
+    assert 0 < partial["step"].size
+    with pytest.raises(InputError, match="already holds a run"):
+        run_case(case, out, specimen=specimen, echo=lambda s: None)
+    with pytest.raises(InputError, match="differs"):
+        run_case(_case("cone"), out, resume=True, echo=lambda s: None)
+    run_case(case, out, resume=True, echo=lambda s: None)
+    ref = read_force_log(out_ref / "force_displacement.csv")
+    got = read_force_log(out / "force_displacement.csv")
+    np.testing.assert_array_equal(got["step"], ref["step"])
+    np.testing.assert_allclose(got["force_N"], ref["force_N"], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(got["displacement_mm"], ref["displacement_mm"], rtol=1e-12)

@@ -1,0 +1,150 @@
+"""Case files, units, the processed force curve and the density/compaction analysis."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from bonesph.errors import InputError
+
+
+# ------------------------------------------------------------------------------- units
+def test_units_convert_and_reject_wrong_dimensions():
+    from bonesph.experiment.units import parse_quantity
+
+    assert parse_quantity("0.5 cm", "length", "k") == pytest.approx(5.0)
+    assert parse_quantity("250 um", "length", "k") == pytest.approx(0.25)
+    assert parse_quantity("0.3 GPa", "stress", "k") == pytest.approx(300.0)
+    assert parse_quantity("1.9 g/cm3", "density", "k") == pytest.approx(1.9e-9)
+    assert parse_quantity("0.5 mm/min", "speed", "k") == pytest.approx(0.5 / 60)
+    assert parse_quantity("7", "length", "k") == 7.0
+    with pytest.raises(ValueError, match="unit of stress, not of length"):
+        parse_quantity("5 MPa", "length", "indenter.diameter_mm")
+    with pytest.raises(ValueError, match="unknown unit"):
+        parse_quantity("5 furlong", "length", "k")
+
+
+# ------------------------------------------------------------------------------- cases
+def _case(**sections):
+    from bonesph.experiment.case import parse_case
+
+    data = {"specimen": {"source": "synthetic", "bv_tv": 0.2, "tb_th_mm": 0.2, "tb_sp_mm": 0.5,
+                         "size_mm": [4.0, 4.0, 6.0]},
+            "indenter": {"diameter_mm": 2.0}, "loading": {"depth_mm": 2.0}}
+    for k, v in sections.items():
+        data.setdefault(k, {}).update(v)
+    return parse_case(data, source="t.toml")
+
+
+@pytest.mark.parametrize("sections, message", [
+    ({"specimen": {"colour": "red"}}, "specimen.colour: unknown key"),
+    ({"indenter": {"diameter_mm": "2 MPa"}}, "MPa is a unit of stress"),
+    ({"materials": {"bone": {"youngs_modulus_mpa": -300}}}, "youngs_modulus_mpa = -300.0 is not a positive"),
+    ({"materials": {"resin": {"poisson_ratio": 0.6}}}, "poisson_ratio = 0.6"),
+    ({"indenter": {"tip": "screw"}}, "indenter.tip"),
+    ({"loading": {"depth_mm": "ten"}}, "loading"),
+    ({"indenter": {"friction": -0.1}}, "friction"),
+])
+def test_bad_cases_name_the_key(sections, message):
+    with pytest.raises(InputError, match=message):
+        _case(**sections)
+
+
+@pytest.mark.parametrize("sections, message", [
+    ({"indenter": {"diameter_mm": 4.0}}, "not smaller than the specimen"),
+    ({"indenter": {"diameter_mm": 2.0, "centre_xy_mm": [0.5, 2.0]}}, "reaches past the bone block"),
+    ({"loading": {"depth_mm": 5.9}}, "goes beyond the specimen"),
+])
+def test_impossible_geometry_stops_before_computing(sections, message):
+    from bonesph.experiment.assemble import precheck
+
+    with pytest.raises(InputError, match=message):
+        precheck(_case(**sections))
+
+
+def test_example_cases_validate_and_resolved_toml_round_trips(tmp_path):
+    from bonesph.experiment.case import example_case, load_case, parse_case, resolved_toml
+
+    for tip in ("flat", "cone"):
+        path = tmp_path / f"{tip}.toml"
+        path.write_text(example_case(tip))
+        case = load_case(path)
+        assert case.indenter.tip == tip and case.indenter.friction == 0.15  # the study's mu
+        again = parse_case(tomllib.loads(resolved_toml(case)))
+        assert again == case
+    with pytest.raises(InputError, match="--example"):
+        example_case("round")
+
+
+def test_missing_and_broken_case_files(tmp_path):
+    from bonesph.experiment.case import load_case
+
+    with pytest.raises(InputError, match="does not exist"):
+        load_case(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[specimen\nsource = 1")
+    with pytest.raises(InputError, match="not valid TOML"):
+        load_case(bad)
+
+
+# ---------------------------------------------------------------------- processed curve
+def test_processed_curve_rezeroes_at_5_N_and_samples_every_mm():
+    """F = 10 N/mm (D_raw - 0.2): F reaches 5 N at D_raw = 0.7 mm; re-zeroed, F(D) = 5 + 10 D."""
+    from bonesph.analysis.curve import processed_curve
+
+    d = np.linspace(0.0, 4.0, 401)
+    f = np.maximum(0.0, 10.0 * (d - 0.2))
+    p = processed_curve(d, f, zero_force_n=5.0)
+    assert p["zero_at_displacement_mm"] == pytest.approx(0.7, abs=1e-9)
+    got = [(q["displacement_mm"], q["force_n"]) for q in p["forces_at_mm"]]
+    assert [g[0] for g in got] == [1.0, 2.0, 3.0]
+    np.testing.assert_allclose([g[1] for g in got], [15.0, 25.0, 35.0], atol=1e-9)
+    assert p["peak_force_n"] == pytest.approx(38.0)
+    never = processed_curve(d, 0.1 * f, zero_force_n=5.0)
+    assert never["zero_at_displacement_mm"] is None and never["forces_at_mm"] == []
+
+
+# ---------------------------------------------------------------------- density maps
+def test_deposit_conserves_mass_and_gives_unit_relative_density():
+    """Cloud-in-cell on a grid of half the lattice spacing: a full lattice deposits
+    exactly rho = m / dx^3 on every interior voxel, and the total mass is kept."""
+    from bonesph.analysis.compaction import DensityGrid, deposit
+    from bonesph.verification.setups import lattice
+
+    dx = 0.2
+    x = lattice(10, 10, 10, dx)
+    m = np.full(len(x), 2.0 * dx**3)  # density 2
+    grid = DensityGrid.over_box((0, 0, 0), (2.0, 2.0, 2.0), dx / 2)
+    rho = deposit(x, m, grid)
+    np.testing.assert_allclose(rho[1:-1, 1:-1, 1:-1], 2.0, rtol=1e-12)
+    assert rho.sum() * grid.voxel_mm**3 == pytest.approx(m.sum(), rel=1e-12)
+
+
+def test_masked_smoothing_keeps_a_constant_field_next_to_the_hole():
+    """Normalised convolution G*(f m)/G*m reproduces a constant exactly however close to
+    the masked region (plain smoothing would show a false density loss there)."""
+    from bonesph.analysis.compaction import smooth_masked
+
+    f = np.full((20, 20, 20), 0.3)
+    keep = np.ones_like(f, bool)
+    keep[:8, 7:13, 7:13] = False
+    f[~keep] = 0.0
+    out = smooth_masked(f, keep, 3.0)
+    np.testing.assert_allclose(out[keep], 0.3, rtol=1e-12)
+    assert np.isnan(out[~keep]).all()
+
+
+def test_figure_of_merit_tells_a_bolus_from_side_compaction():
+    from bonesph.analysis.compaction import DensityGrid, figure_of_merit
+
+    grid = DensityGrid.over_box((0, 0, 0), (4.0, 4.0, 6.0), 0.1)
+    z, y, x = np.meshgrid(grid.centres(2), grid.centres(1), grid.centres(0), indexing="ij")
+    r = np.hypot(x - 2, y - 2)
+    bolus = np.where((r < 1) & (z > 2) & (z < 3), 0.2, 0.0)
+    side = np.where((r > 1) & (r < 2) & (z < 2), 0.2, 0.0)
+    fb = figure_of_merit(bolus, grid, centre_xy=(2, 2), radius_mm=1.0, tip_z_mm=2.0)
+    fs = figure_of_merit(side, grid, centre_xy=(2, 2), radius_mm=1.0, tip_z_mm=2.0)
+    assert fb["bolus_index"] == pytest.approx(1.0) and fb["ahead_gain"] == pytest.approx(0.2)
+    assert fs["bolus_index"] == pytest.approx(-1.0) and fs["ratio_ahead_to_side"] == pytest.approx(0.0)
