@@ -308,8 +308,11 @@ def _report_run(summary: dict, folder: Path) -> None:
         typer.echo(f"  compaction: gain ahead of the tip {fom['ahead_gain']:+.3f}, at the side {fom['side_gain']:+.3f}"
                    f" (bolus index {fom['bolus_index']:+.2f})")
     q = summary["quasi_static"]
-    typer.echo(f"  kinetic / internal energy: max {100 * q['ke_over_ie_max']:.2f} % (limit "
-               f"{100 * q['kinetic_limit']:g} %)")
+    later = q.get("ke_over_ie_max_from_1mm")
+    typer.echo(f"  kinetic / internal energy: max {100 * q['ke_over_ie_max']:.2f} %"
+               + (f", {100 * later:.2f} % from 1 mm past the re-zeroing" if later is not None else "")
+               + f" (limit {100 * q['kinetic_limit']:g} %; {q['samples_over_limit']} of {q['samples_checked']} "
+               "samples over)")
     typer.echo(f"  wrote {folder}/")
 
 

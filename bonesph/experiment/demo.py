@@ -118,7 +118,7 @@ def run_demo(out: str | Path, *, echo: Callable[[str], None] = print, device: st
         "runs": {tip: {"particles": s["particles"], "steps": s["steps"], "wall_s": s["wall_s"],
                        "steps_per_s": s["steps_per_s"], "peak_force_n": s["peak_force_n"],
                        "forces_at_mm": s["forces_at_mm"], "compaction": s["compaction"]["final"],
-                       "ke_over_ie_max": s["quasi_static"]["ke_over_ie_max"]}
+                       "quasi_static": s["quasi_static"]}
                  for tip, s in summaries.items()},
     }
     write_json(out / "demo_summary.json", demo)

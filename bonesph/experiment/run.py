@@ -296,7 +296,7 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
             prog["rows"] = log.rows
             while prog["next_sample"] <= d:
                 prog["next_sample"] += o.sample_mm
-            _kinetic_check(prog, st, e, lo, echo, d, exp.derived["spacing_mm"])
+            _kinetic_check(prog, st, e, lo, echo, d)
         if need_arrays:
             stepper.sync()
             stepper.check()
@@ -329,25 +329,30 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
                 t_seg, steps_seg = now, 0
 
 
-def _kinetic_check(prog: dict, st, e: dict, lo, echo, d: float, spacing: float) -> None:
-    """Kinetic / internal energy once the indenter bears on the bone (the force past the
-    re-zeroing threshold, or the tip one particle spacing into the bone, whichever comes
-    first; the first touch itself is an impact): the quasi-static check."""
+def _kinetic_check(prog: dict, st, e: dict, lo, echo, d: float) -> None:
+    """Kinetic / internal energy once the indenter bears on the bone (from the force
+    first reaching the re-zeroing threshold, where the study's curve starts): the
+    quasi-static check. The maximum is kept over all of it and, separately, from 1 mm
+    past the re-zeroing point on (the first touch is a small impact whose kinetic energy
+    dominates while little is stored)."""
     if not prog["zeroed"]:
-        if (st.indenter_force_n >= lo.zero_force_n or d >= spacing) and e["internal"] > 0:
+        if st.indenter_force_n >= lo.zero_force_n and e["internal"] > 0:
             prog["zeroed"] = True
+            prog["zero_d"] = d
         else:
             return
     ratio = e["kinetic"] / e["internal"] if e["internal"] > 0 else math.inf
     prog["ke_samples"] += 1
     prog["ke_ratio_max"] = max(prog["ke_ratio_max"], ratio)
+    if d >= prog["zero_d"] + 1.0:
+        prog["ke_ratio_max_from_1mm"] = max(prog.get("ke_ratio_max_from_1mm", 0.0), ratio)
     if ratio > lo.kinetic_limit:
         prog["ke_samples_over"] += 1
         if not prog["ke_warned"]:
             prog["ke_warned"] = True
-            echo(f"warning: kinetic energy is {100 * ratio:.1f} % of the internal energy at depth {d:.3f} mm "
-                 f"(limit {100 * lo.kinetic_limit:g} %): the loading is not quasi-static there; lower "
-                 "loading.speed_fraction")
+            echo(f"note: kinetic energy is {100 * ratio:.1f} % of the internal energy at depth {d:.3f} mm "
+                 f"(limit {100 * lo.kinetic_limit:g} %): not quasi-static there; summary.json reports how long "
+                 "(lower loading.speed_fraction if it lasts)")
 
 
 class _Post:
@@ -509,9 +514,9 @@ def summarise(case: Case, exp, out: Path, prog: dict, state) -> dict:
                                      "(ahead - side) / (|ahead| + |side|)",
                        "final": final, "by_depth": prog["density"]},
         "quasi_static": {"kinetic_limit": case.loading.kinetic_limit, "ke_over_ie_max": prog["ke_ratio_max"],
+                         "ke_over_ie_max_from_1mm": prog.get("ke_ratio_max_from_1mm"),
                          "samples_checked": prog["ke_samples"], "samples_over_limit": prog["ke_samples_over"],
-                         "checked_from": f"the force first reaching {case.loading.zero_force_n:g} N or the tip "
-                                         "one particle spacing into the bone"},
+                         "checked_from": f"the force first reaching {case.loading.zero_force_n:g} N"},
         "energy_balance_error_rel": float(log["balance_error_rel"][-1]) if log["balance_error_rel"].size else None,
         "derived": exp.derived,
     }
