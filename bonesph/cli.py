@@ -316,6 +316,42 @@ def _report_run(summary: dict, folder: Path) -> None:
     typer.echo(f"  wrote {folder}/")
 
 
+@app.command("stats")
+def stats_cmd(
+    measured: Path = typer.Argument(..., help="Measured forces: CSV specimen, tip, displacement_mm, force_N [N]."),
+    predicted: Path = typer.Argument(..., help="Predicted forces, same format (e.g. a study's predicted_forces.csv)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (n, ccc, ccc_ci95, pearson_r, c_b, "
+                                 "ba_bias, ba_loa95, cr, mape_percent, spearman_by_mm)."),
+    report: Optional[Path] = typer.Option(None, "--report", help="Write the plots and an HTML report to this folder."),
+    specimens: Optional[Path] = typer.Option(None, "--specimens", help="specimens.csv with BV/TV per specimen, for "
+                                             "Spearman's rho of the pooled forces against BV/TV at each mm."),
+) -> None:
+    """Agreement of predicted with measured forces: Lin's CCC, Pearson r, C_b, Bland-Altman, CR, MAPE [N]."""
+    from bonesph.analysis.agreement import agreement, bv_tv_from_specimens_csv, read_forces
+
+    m, p = read_forces(measured), read_forces(predicted)
+    bv = bv_tv_from_specimens_csv(specimens) if specimens is not None else None
+    res = agreement(m, p, bv_tv=bv)
+    if report is not None:
+        from bonesph.analysis.report import write_report
+
+        write_report(report, res, m, p)
+    if as_json:
+        _print_json({k: v for k, v in res.items() if k != "pairs"})
+        return
+    typer.echo(f"matched pairs: {res['n']}")
+    typer.echo(f"Lin's CCC {res['ccc']:.4f} (95 % CI {res['ccc_ci95'][0]:.4f} - {res['ccc_ci95'][1]:.4f}), "
+               f"Pearson r {res['pearson_r']:.4f}, C_b {res['c_b']:.4f}")
+    typer.echo(f"Bland-Altman (predicted - measured): bias {res['ba_bias']:.2f} N, limits of agreement "
+               f"{res['ba_loa95'][0]:.2f} to {res['ba_loa95'][1]:.2f} N, CR {res['cr']:.2f} N")
+    typer.echo(f"mean absolute percentage error {res['mape_percent']:.1f} %")
+    for e in res["spearman_by_mm"]:
+        rho = "-" if e["rho"] is None else f"{e['rho']:+.3f} (p {e['p']:.3g})"
+        typer.echo(f"  {e['displacement_mm']:g} mm: Spearman rho vs BV/TV {rho}, n {e['n']}")
+    if report is not None:
+        typer.echo(f"report: {report / 'report.html'}")
+
+
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),

@@ -1,0 +1,127 @@
+"""The agreement report: the study's plots and one self-contained HTML page."""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+import numpy as np
+
+from bonesph.analysis.agreement import ForceTable
+from bonesph.io.atomic import atomic_path
+
+__all__ = ["write_report"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+
+
+def _fmt(v, spec: str) -> str:
+    return "" if v is None else format(v, spec)
+
+
+def write_report(folder: Path, res: dict, measured: ForceTable, predicted: ForceTable) -> Path:
+    """scatter.png, bland_altman.png, curves.png, stats.json and report.html in ``folder``."""
+    from bonesph.experiment.records import write_json
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    plt = _plt()
+    x = np.array([p["measured_N"] for p in res["pairs"]])
+    y = np.array([p["predicted_N"] for p in res["pairs"]])
+    spec = np.array([p["specimen"] for p in res["pairs"]])
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for k, s in enumerate(sorted(set(spec))):
+        sel = spec == s
+        ax.plot(x[sel], y[sel], "o", color=f"C{k}", label=f"specimen {s}")
+    hi = 1.05 * max(x.max(), y.max())
+    ax.plot([0, hi], [0, hi], "k--", lw=0.8, label="identity")
+    ax.set(xlim=(0, hi), ylim=(0, hi), xlabel="measured force [N]", ylabel="predicted force [N]", aspect="equal",
+           title=f"CCC {res['ccc']:.3f} (95 % CI {res['ccc_ci95'][0]:.3f}-{res['ccc_ci95'][1]:.3f})")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, folder / "scatter.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    mean = 0.5 * (x + y)
+    d = y - x
+    for k, s in enumerate(sorted(set(spec))):
+        sel = spec == s
+        ax.plot(mean[sel], d[sel], "o", color=f"C{k}", label=f"specimen {s}")
+    ax.axhline(res["ba_bias"], color="k", lw=1, label=f"bias {res['ba_bias']:.1f} N")
+    for v in res["ba_loa95"]:
+        ax.axhline(v, color="k", lw=0.8, ls="--")
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set(xlabel="mean of measured and predicted [N]", ylabel="predicted - measured [N]",
+           title=f"Bland-Altman: limits {res['ba_loa95'][0]:.1f} to {res['ba_loa95'][1]:.1f} N")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, folder / "bland_altman.png")
+    plt.close(fig)
+
+    specimens = sorted(set(measured.specimen.tolist()) | set(predicted.specimen.tolist()))
+    ncol = min(3, len(specimens))
+    nrow = int(np.ceil(len(specimens) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3.2 * nrow), squeeze=False)
+    for ax, s in zip(axes.flat, specimens):
+        for tab, style, label in ((measured, "o-", "measured"), (predicted, "s--", "predicted")):
+            sel = tab.specimen == s
+            order = np.argsort(tab.displacement_mm[sel])
+            if sel.any():
+                ax.plot(tab.displacement_mm[sel][order], tab.force_n[sel][order], style, ms=3, label=label)
+        ax.set(title=f"specimen {s}", xlabel="displacement [mm]", ylabel="force [N]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(specimens):]:
+        ax.axis("off")
+    fig.tight_layout()
+    _save(fig, folder / "curves.png")
+    plt.close(fig)
+
+    write_json(folder / "stats.json", res)
+    rows = [("matched pairs n", f"{res['n']}"),
+            ("Lin's CCC (95 % CI)", f"{res['ccc']:.4f} ({res['ccc_ci95'][0]:.4f} - {res['ccc_ci95'][1]:.4f})"),
+            ("Pearson r", f"{res['pearson_r']:.4f}"), ("bias correction C_b", f"{res['c_b']:.4f}"),
+            ("Bland-Altman bias (95 % CI) [N]",
+             f"{res['ba_bias']:.2f} ({res['ba_bias_ci95'][0]:.2f} - {res['ba_bias_ci95'][1]:.2f})"),
+            ("limits of agreement [N]", f"{res['ba_loa95'][0]:.2f} to {res['ba_loa95'][1]:.2f}"),
+            ("coefficient of repeatability [N]", f"{res['cr']:.2f}"),
+            ("mean absolute percentage error", f"{res['mape_percent']:.1f} %")]
+    table = "".join(f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td></tr>" for a, b in rows)
+    sp = "".join(f"<tr><td>{e['displacement_mm']:g}</td><td>{e['n']}</td><td>{_fmt(e['rho'], '.3f')}</td>"
+                 f"<td>{_fmt(e['p'], '.3g')}</td></tr>" for e in res["spearman_by_mm"])
+    imgs = "".join(f'<figure><img src="data:image/png;base64,{base64.b64encode((folder / n).read_bytes()).decode()}"'
+                   f' alt="{n}"><figcaption>{c}</figcaption></figure>'
+                   for n, c in (("scatter.png", "measured vs predicted, identity line"),
+                                ("bland_altman.png", "Bland-Altman: difference vs mean, bias and 95 % limits"),
+                                ("curves.png", "force-displacement per specimen")))
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>bonesph agreement report</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:.25em .6em}}img{{max-width:100%}}</style></head><body>
+<h1>Agreement of predicted with measured forces</h1>
+<p>measured: {html.escape(measured.source)}<br>predicted: {html.escape(predicted.source)}<br>
+Differences are predicted - measured. Statistics: Lin 1989/2000 (CCC, z-transform CI), Steichen &amp; Cox 2002
+(C_b), Bland &amp; Altman 1986/1999 (limits of agreement and their CIs; CR = 1.96 s_d).</p>
+<table>{table}</table>
+<h2>Spearman's rho of the pooled forces against BV/TV, per displacement</h2>
+<table><tr><th>displacement [mm]</th><th>n</th><th>rho</th><th>p (two-tailed)</th></tr>{sp}</table>
+{imgs}</body></html>"""
+    with atomic_path(folder / "report.html") as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    return folder / "report.html"
