@@ -28,6 +28,20 @@ def _save(fig, path: Path) -> None:
         fig.savefig(tmp, dpi=120)
 
 
+def _points_by_specimen(ax, a, b, spec) -> None:
+    for k, s in enumerate(sorted(set(spec))):
+        sel = spec == s
+        ax.plot(a[sel], b[sel], "o", color=f"C{k}", label=f"specimen {s}")
+
+
+def _finish(plt, fig, ax, path: Path) -> None:
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
 def _fmt(v, spec: str) -> str:
     return "" if v is None else format(v, spec)
 
@@ -44,36 +58,24 @@ def write_report(folder: Path, res: dict, measured: ForceTable, predicted: Force
     spec = np.array([p["specimen"] for p in res["pairs"]])
 
     fig, ax = plt.subplots(figsize=(5, 5))
-    for k, s in enumerate(sorted(set(spec))):
-        sel = spec == s
-        ax.plot(x[sel], y[sel], "o", color=f"C{k}", label=f"specimen {s}")
+    _points_by_specimen(ax, x, y, spec)
     hi = 1.05 * max(x.max(), y.max())
     ax.plot([0, hi], [0, hi], "k--", lw=0.8, label="identity")
     ax.set(xlim=(0, hi), ylim=(0, hi), xlabel="measured force [N]", ylabel="predicted force [N]", aspect="equal",
            title=f"CCC {res['ccc']:.3f} (95 % CI {res['ccc_ci95'][0]:.3f}-{res['ccc_ci95'][1]:.3f})")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, folder / "scatter.png")
-    plt.close(fig)
+    _finish(plt, fig, ax, folder / "scatter.png")
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     mean = 0.5 * (x + y)
     d = y - x
-    for k, s in enumerate(sorted(set(spec))):
-        sel = spec == s
-        ax.plot(mean[sel], d[sel], "o", color=f"C{k}", label=f"specimen {s}")
+    _points_by_specimen(ax, mean, d, spec)
     ax.axhline(res["ba_bias"], color="k", lw=1, label=f"bias {res['ba_bias']:.1f} N")
     for v in res["ba_loa95"]:
         ax.axhline(v, color="k", lw=0.8, ls="--")
     ax.axhline(0, color="0.6", lw=0.6)
     ax.set(xlabel="mean of measured and predicted [N]", ylabel="predicted - measured [N]",
            title=f"Bland-Altman: limits {res['ba_loa95'][0]:.1f} to {res['ba_loa95'][1]:.1f} N")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, folder / "bland_altman.png")
-    plt.close(fig)
+    _finish(plt, fig, ax, folder / "bland_altman.png")
 
     specimens = sorted(set(measured.specimen.tolist()) | set(predicted.specimen.tolist()))
     ncol = min(3, len(specimens))
