@@ -352,6 +352,55 @@ def stats_cmd(
         typer.echo(f"report: {report / 'report.html'}")
 
 
+@app.command("study")
+def study_cmd(
+    study: Path = typer.Argument(..., help="Study file (TOML): [study], [base] case keys, optional [[cases]]."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Study folder (default: <study name>-study)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786); "
+                                            "default: a local cluster, one worker per core."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+) -> None:
+    """Run a set of indentation cases through Dask; write predicted_forces.csv and the statistics report [N, mm]."""
+    from bonesph.experiment.study import load_study, run_study
+
+    data = load_study(study)
+    folder = out if out is not None else study.resolve().parent / f"{data.get('name', 'study')}-study"
+    res = run_study(data, folder, scheduler=scheduler, device=device, echo=typer.echo)
+    failed = [n for n, c in res["cases"].items() if c["status"] != "complete"]
+    st = res.get("statistics")
+    if st and "ccc" in st:
+        typer.echo(f"statistics: n {st['n']}, CCC {st['ccc']:.3f}, Pearson r {st['pearson_r']:.3f}, "
+                   f"MAPE {st['mape_percent']:.1f} %")
+    typer.echo(f"wrote {folder}/predicted_forces.csv")
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    study: Path = typer.Argument(..., help="Study file (TOML) naming the calibration specimens' cases."),
+    measured: Path = typer.Option(..., "--measured", help="Measured forces CSV (specimen, tip, displacement_mm, "
+                                  "force_N); the study's specimens found in it are fitted."),
+    fit: str = typer.Option("E,f_y,eps_f,f_r", "--fit", help="Parameters to fit, comma-separated: E, f_y, eps_f, "
+                            "f_r (modulus, yield stress [MPa], fracture strain, residual stress [MPa])."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Calibration folder (default: <study>-calibration)."),
+    max_iterations: int = typer.Option(4, "--max-iterations", help="Pattern-search iterations after the first trial."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address; default local cluster."),
+) -> None:
+    """Fit the bone's material parameters to measured forces (parallel pattern search through Dask)."""
+    from bonesph.experiment.calibrate import calibrate
+    from bonesph.experiment.study import load_study
+
+    data = load_study(study)
+    folder = out if out is not None else study.resolve().parent / f"{data.get('name', 'study')}-calibration"
+    res = calibrate(data, measured, folder, fit=[f.strip() for f in fit.split(",") if f.strip()],
+                    scheduler=scheduler, max_iterations=max_iterations, echo=typer.echo)
+    p = res["parameters"]
+    typer.echo(f"fitted after {res['trials']} trials: " + ", ".join(f"{k} {v:.4g}" for k, v in p.items())
+               + f"; mean force error {res['mape_percent']:.1f} % (study criterion 20 %)")
+    typer.echo(f"wrote {folder}/fitted_material.toml, trials.csv, convergence.png")
+
+
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(Path("bonesph-demo"), "--out", "-o", help="Folder for the demo's results."),

@@ -182,7 +182,13 @@ def build_experiment(case: Case, specimen) -> Experiment:
         raise InputError(f"the specimen's particle spacing {sp.tolist()} mm is not the same along x, y, z",
                          "pool a scan with cubic voxels (resample it first)")
     dx = float(sp[0])
+    jacket = case.specimen.jacket
+    x = np.asarray(specimen.positions, float)
+    vols = np.asarray(specimen.volumes, float)
     mid = np.asarray(specimen.material_ids)
+    if jacket != "particles":  # the reductions model the jacket without resin particles
+        keep = mid == BONE
+        x, vols, mid = x[keep], vols[keep], mid[keep]
     bone = np.flatnonzero(mid == BONE)
     resin = np.flatnonzero(mid == RESIN)
     if bone.size == 0:
@@ -205,12 +211,21 @@ def build_experiment(case: Case, specimen) -> Experiment:
     else:
         indenter = Indenter.cone(diameter_mm=ind.diameter_mm, vertex_angle_deg=ind.vertex_angle_deg,
                                  centre_xy=(cx, cy), tip_z=-gap)
-    x = np.asarray(specimen.positions, float)
     zmax = float(x[:, 2].max())
     bottom = np.flatnonzero(x[:, 2] > zmax - 0.5 * dx)
     k_contact = case.solver.contact_stiffness_factor * bpar.youngs_modulus_mpa * dx
-    support = {"fixed": bottom} if lo.support == "fixed" else {
-        "roller": bottom, "roller_axes": np.array([False, False, True])}
+    axes = np.zeros((x.shape[0], 3), bool)  # velocity components held at zero
+    if lo.support == "roller":
+        axes[bottom, 2] = True
+    if jacket == "wall":  # the face layer of the bone block slides on rigid walls: v normal = 0
+        b_lo, b_hi = np.asarray(specimen.bone_box_mm[0]), np.asarray(specimen.bone_box_mm[1])
+        for a in (0, 1):
+            axes[:, a] |= (x[:, a] < b_lo[a] + dx) | (x[:, a] > b_hi[a] - dx)
+    support = {"fixed": bottom} if lo.support == "fixed" else {}
+    on = np.flatnonzero(axes.any(axis=1))
+    if on.size:
+        support["roller"] = on.astype(np.int64)
+        support["roller_axes"] = axes[on]
     travel = gap + lo.depth_mm
     loading = Loading(indenter=indenter, indenter_speed_mm_s=speed, ramp_time_s=2.0 * lo.ramp_mm / speed,
                       stop_offset_mm=travel, friction_coefficient=ind.friction,
@@ -222,15 +237,15 @@ def build_experiment(case: Case, specimen) -> Experiment:
     mats = [("bone", bmod, bpar, bone)]
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
-    model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading,
-                        volumes=np.asarray(specimen.volumes, float))
+    model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading, volumes=vols)
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
         "resin_particles": int(resin.size), "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
         "travel_mm": travel, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
         "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
         "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),
-        "smoothing_length_mm": float(model.h),
+        "smoothing_length_mm": float(model.h), "jacket": jacket,
+        "roller_particles": int(on.size),
         "loading_time_s": travel / speed + lo.ramp_mm / speed,
     }
     if not math.isfinite(speed) or speed <= 0:

@@ -69,6 +69,9 @@ class SpecimenSection(_Section):
     fill_fraction: float = 0.5
     resin_mm: float = 1.0
     resin_bottom: bool = False
+    jacket: Literal["particles", "wall", "none"] = Field(
+        "particles", description="resin as particles (the study), as a rigid frictionless confining wall on the "
+                                 "four sides (a model reduction: no resin particles), or none (free sides)")
 
     @model_validator(mode="after")
     def _check(self) -> "SpecimenSection":
@@ -362,6 +365,8 @@ pool = 4                    # n x n x n voxel groups -> one particle (4 x 0.0346
 fill_fraction = 0.5         # a group with more bone than this becomes a particle
 resin_mm = 1.0              # epoxy jacket on the four sides [mm]
 resin_bottom = false
+jacket = "particles"        # "particles" (the study), "wall" (rigid frictionless confinement, no resin
+                            # particles: a model reduction), "none" (free sides)
 # For a scan instead:
 # source = "scan"
 # path = "scan.nrrd"        # NRRD, NIfTI, MHD, DICOM folder, TIFF, SkyScan folder, .mat, .npy

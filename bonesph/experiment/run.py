@@ -93,10 +93,32 @@ class _Stepper:
         if self.gpu is not None:
             self.gpu.download(self.state)
 
-    def check(self) -> None:
+    #: particles further than this many spacings beyond the specimen's initial box are
+    #: stopped as ejecta (the solver's domain, which stops the run, is 20 spacings out)
+    CATCH_SPACINGS = 10
+
+    def catch_ejecta(self) -> int:
+        """Stop particles thrown clear of the specimen (fragments squeezed out of the open
+        face): their velocity is set to zero and the kinetic energy taken is booked as
+        damping dissipation, so the ledger still closes. Returns how many are held."""
+        m, st = self.model, self.state
+        margin = (20 - self.CATCH_SPACINGS) * m.spacing_mm
+        out = (st.x < m.domain_lo + margin).any(axis=1) | (st.x > m.domain_hi - margin).any(axis=1)
+        out &= np.isfinite(st.x).all(axis=1)
+        if out.any():
+            v = st.v[out].astype(np.float64)
+            st.energy["damping_dissipation"] += float(0.5 * (m.mass[out] * (v * v).sum(axis=1)).sum())
+            st.v[out] = 0.0
+            st.acc[out] = 0.0
+        return int(out.sum())
+
+    def check(self) -> int:
+        """Catch ejecta (CPU), then stop on NaN or on particles leaving the domain."""
         from bonesph.sph.solver import check_state
 
+        held = self.catch_ejecta() if self.gpu is None else 0
         check_state(self.model, self.state)
+        return held
 
     def reset_neighbours(self) -> None:
         """Drop the neighbour lists (rebuilt on the next step): a resumed run rebuilds
@@ -107,15 +129,17 @@ class _Stepper:
 class _Reporter:
     """A rich bar (depth, force, steps/s, time left) on a terminal, log lines elsewhere."""
 
-    def __init__(self, name: str, travel_mm: float, echo: Callable[[str], None], stream=None) -> None:
+    def __init__(self, name: str, travel_mm: float, echo: Callable[[str], None], stream=None,
+                 enabled: bool = True) -> None:
         self.stream = stream or sys.stderr
+        self.enabled = enabled
         self.name, self.total, self.echo = name, travel_mm, echo
         self.bar = None
         self.last_log = -1.0
         self.t_last = time.perf_counter()
 
     def __enter__(self):
-        if self.stream.isatty():
+        if self.enabled and self.stream.isatty():
             from rich.console import Console
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -131,6 +155,8 @@ class _Reporter:
     def update(self, travel: float, depth: float, force: float, rate: float, eta_s: float) -> None:
         if self.bar is not None:
             self.bar.update(self.task, completed=travel, depth=depth, force=force, rate=rate)
+            return
+        if not self.enabled:
             return
         frac = travel / self.total if self.total else 1.0
         now = time.perf_counter()
@@ -155,7 +181,7 @@ def _fresh_progress(case: Case, gap: float) -> dict:
 
 def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool = False,
              echo: Callable[[str], None] = print, command: str = "", max_steps: int | None = None,
-             specimen=None) -> dict:
+             specimen=None, progress: bool = True) -> dict:
     """Run the case into ``out`` (see the module docstring) and return the summary.
 
     Args:
@@ -168,6 +194,7 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
         max_steps: stop (as if killed) after this many steps of this call (tests).
         specimen: use this particle specimen instead of building the case's (the demo
             runs two tips on one specimen); it is saved in the run folder.
+        progress: show the progress bar / log lines (off in Dask workers).
 
     Raises:
         InputError: bad case or run folder (before any computing).
@@ -246,7 +273,7 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
     stepper = _Stepper(m, state, device)
     status = "complete"
     try:
-        with _sigterm_as_interrupt(), _Reporter(case.name, exp.travel_mm, echo) as rep:
+        with _sigterm_as_interrupt(), _Reporter(case.name, exp.travel_mm, echo, enabled=progress) as rep:
             _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start)
     except KeyboardInterrupt:
         status = "interrupted"
@@ -299,7 +326,7 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
             _kinetic_check(prog, st, e, lo, echo, d)
         if need_arrays:
             stepper.sync()
-            stepper.check()
+            prog["ejecta"] = max(prog.get("ejecta", 0), stepper.check())
             post.outputs(st, d, prog, done)
             if d >= prog["next_checkpoint"] or done:
                 while prog["next_checkpoint"] <= d:
@@ -317,8 +344,8 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
         calls += 1
         steps_seg += 1
         prog["steps_run"] += 1
-        if st.step % 100 == 0 and stepper.gpu is None:
-            stepper.check()
+        if st.step % 20 == 0 and stepper.gpu is None:
+            prog["ejecta"] = max(prog.get("ejecta", 0), stepper.check())
         if steps_seg % 20 == 0:
             now = time.perf_counter()
             rate = steps_seg / max(now - t_seg, 1e-9)
@@ -517,6 +544,7 @@ def summarise(case: Case, exp, out: Path, prog: dict, state) -> dict:
                          "ke_over_ie_max_from_1mm": prog.get("ke_ratio_max_from_1mm"),
                          "samples_checked": prog["ke_samples"], "samples_over_limit": prog["ke_samples_over"],
                          "checked_from": f"the force first reaching {case.loading.zero_force_n:g} N"},
+        "ejected_particles_held": prog.get("ejecta", 0),
         "energy_balance_error_rel": float(log["balance_error_rel"][-1]) if log["balance_error_rel"].size else None,
         "derived": exp.derived,
     }

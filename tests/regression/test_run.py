@@ -11,13 +11,14 @@ import pytest
 from bonesph.errors import InputError
 
 
-def _case(tip: str, **loading):
+def _case(tip: str, specimen=None, **loading):
+    specimen = specimen or {}
     from bonesph.experiment.case import parse_case
 
     return parse_case({
         "name": f"small-{tip}",
         "specimen": {"source": "synthetic", "bv_tv": 0.25, "tb_th_mm": 0.22, "tb_sp_mm": 0.45,
-                     "size_mm": [3.0, 3.0, 4.0], "resin_mm": 0.14, "seed": 3},
+                     "size_mm": [3.0, 3.0, 4.0], "resin_mm": 0.14, "seed": 3, **specimen},
         "indenter": {"tip": tip, "diameter_mm": 1.2},
         "loading": {"depth_mm": 1.4, **loading},
         "output": {"density_mm": 0.7, "snapshot_mm": 0.7, "frame_mm": 0.35, "checkpoint_mm": 0.2},
@@ -114,3 +115,25 @@ def test_killed_run_resumes_to_the_same_force_curve(flat_run, specimen, tmp_path
     np.testing.assert_array_equal(got["step"], ref["step"])
     np.testing.assert_allclose(got["force_N"], ref["force_N"], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(got["displacement_mm"], ref["displacement_mm"], rtol=1e-12)
+
+
+def test_forces_scale_exactly_with_the_material_stress_scale(specimen, tmp_path):
+    """Similarity of the rate-independent model: E, f_y, f_r times s (eps_f, nu, rho kept)
+    and the default loading (speed a fixed fraction of the wave speed, penalty stiffness
+    proportional to E) give the same trajectory in s^-1/2 the time and s times the force.
+    With s = 4 every rescaling is by a power of 2, so it holds to round-off; the
+    calibration's closed-form force scale rests on it. The rigid-wall jacket keeps the
+    resin (whose modulus does not scale) out of it."""
+    from bonesph.experiment.records import read_force_log
+    from bonesph.experiment.run import run_case
+
+    forces = []
+    for s in (1.0, 4.0):
+        c = _case("flat", specimen={"jacket": "wall"}, depth_mm=0.5)
+        c = c.model_copy(update={"materials": c.materials.model_copy(update={"bone": c.materials.bone.model_copy(
+            update={"youngs_modulus_mpa": 300.0 * s, "yield_stress_mpa": 5.0 * s, "residual_stress_mpa": 1.0 * s})})})
+        run_case(c, tmp_path / f"s{s:g}", specimen=specimen, echo=lambda m: None)
+        forces.append(read_force_log(tmp_path / f"s{s:g}" / "force_displacement.csv"))
+    np.testing.assert_array_equal(forces[0]["step"], forces[1]["step"])
+    np.testing.assert_allclose(forces[1]["force_N"], 4.0 * forces[0]["force_N"], rtol=1e-9, atol=1e-12)
+    assert forces[0]["force_N"].max() > 0

@@ -1,0 +1,333 @@
+"""``bonesph study``: a set of indentation cases (specimens x tips x parameters) run
+through Dask, collected into the study's predicted forces and, when measured forces are
+given, its agreement statistics.
+
+The study file (TOML)::
+
+    name = "kulper2017"
+    [study]
+    specimens = [1, 2, 3, 4, 5, 6]      # rows of specimens_csv (default: all)
+    specimens_csv = "../shared/data/specimens.csv"
+    measured = "../shared/data/calibration_forces.csv"   # optional: statistics report
+    retries = 1                          # a failed case is retried this often, then reported
+    [base]                               # any case keys, applied to every case
+    specimen = { size_mm = [10, 10, 20], pool = 8, jacket = "wall" }
+    loading = { depth_mm = 10 }
+    [[cases]]                            # optional: explicit cases instead of the table rows
+    name = "s1-flat-soft"
+    specimen_row = 1
+    tip = "flat"
+    overrides = { materials = { bone = { yield_stress_mpa = 20 } } }
+
+Every table row becomes a synthetic block matched to its morphometry (or, with
+``[base.specimen] source = "scan"``, the user's scans), with the tip the table gives
+('sharp' = the 55-degree cone). The specimens are built once each (in parallel) and
+saved under ``specimens/``; case runs go to ``cases/<name>/``; a re-run skips complete
+cases and resumes interrupted ones. Running on a cluster: start a Dask scheduler and
+workers (by hand, or with dask-jobqueue's SLURMCluster / PBSCluster, one worker per node
+with its cores as threads) and pass ``--scheduler tcp://host:8786``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tomllib
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+from bonesph.errors import InputError
+
+__all__ = ["load_study", "expand_study", "run_study", "dask_client", "TIP_NAMES"]
+
+#: specimens.csv tip names -> case tips
+TIP_NAMES = {"flat": "flat", "sharp": "cone", "cone": "cone", "conical": "cone"}
+
+_STUDY_KEYS = {"specimens", "specimens_csv", "measured", "retries"}
+
+
+def load_study(path: str | Path) -> dict:
+    """Read a study file into a plain dict (validated when expanded)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"study file {path} does not exist", "give the path of a study .toml")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}", "fix the syntax at that line") from None
+    data["_base_dir"] = str(path.resolve().parent)
+    return data
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = copy.deepcopy(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _abs(base: Path, p: str | None) -> str | None:
+    if p is None:
+        return None
+    q = Path(p)
+    return str(q if q.is_absolute() else (base / q).resolve())
+
+
+def expand_study(data: dict) -> tuple[dict, list[tuple[str, int, dict]]]:
+    """The study settings and its cases as (name, specimen row, case dict).
+
+    Raises:
+        InputError: unknown keys, rows missing from the table, invalid cases.
+    """
+    from bonesph.experiment.case import SHARED_SPECIMENS_CSV, parse_case
+
+    base_dir = Path(data.get("_base_dir", "."))
+    unknown = set(data) - {"name", "study", "base", "cases", "_base_dir"}
+    if unknown:
+        raise InputError(f"study file: unknown key(s) {', '.join(sorted(unknown))}",
+                         "use name, [study], [base] and [[cases]]")
+    st = dict(data.get("study", {}))
+    bad = set(st) - _STUDY_KEYS
+    if bad:
+        raise InputError(f"[study]: unknown key(s) {', '.join(sorted(bad))}",
+                         f"use {', '.join(sorted(_STUDY_KEYS))}")
+    csv_path = _abs(base_dir, st.get("specimens_csv")) or str(SHARED_SPECIMENS_CSV)
+    settings = {"name": data.get("name", "study"), "specimens_csv": csv_path,
+                "measured": _abs(base_dir, st.get("measured")), "retries": int(st.get("retries", 1))}
+    table = _specimen_rows(csv_path)
+    base = copy.deepcopy(data.get("base", {}))
+    for key in ("path", "specimens_csv"):
+        if key in base.get("specimen", {}):
+            base["specimen"][key] = _abs(base_dir, base["specimen"][key])
+    if "file" in base.get("materials", {}):
+        base["materials"]["file"] = _abs(base_dir, base["materials"]["file"])
+    if "cases" in data:
+        entries = data["cases"]
+    else:
+        rows = st.get("specimens", sorted(table))
+        entries = [{"specimen_row": int(r)} for r in rows]
+    cases = []
+    for e in entries:
+        e = dict(e)
+        row = int(e.pop("specimen_row", 0)) or None
+        if row is not None and row not in table:
+            raise InputError(f"specimen {row} is not in {csv_path}", f"choose from {sorted(table)}")
+        tip = e.pop("tip", None) or (table[row]["tip"] if row else "flat")
+        if tip not in TIP_NAMES:
+            raise InputError(f"tip {tip!r} is unknown", "use flat or sharp/cone")
+        overrides = e.pop("overrides", {})
+        name = e.pop("name", None) or f"specimen{row}-{TIP_NAMES[tip]}"
+        if e:
+            raise InputError(f"case {name}: unknown key(s) {', '.join(sorted(e))}",
+                             "a [[cases]] entry takes name, specimen_row, tip and overrides")
+        case = _merge(base, overrides)
+        case["name"] = name
+        case.setdefault("indenter", {})["tip"] = TIP_NAMES[tip]
+        spec = case.setdefault("specimen", {})
+        if spec.get("source", "synthetic") == "synthetic" and row is not None and "bv_tv" not in spec:
+            spec["specimen_row"] = row
+            spec["specimens_csv"] = csv_path
+        from bonesph.experiment.assemble import precheck
+
+        precheck(parse_case(case, source=f"study case {name}"))  # validate now, before any computing
+        cases.append((name, row, case))
+    names = [c[0] for c in cases]
+    if len(set(names)) != len(names):
+        raise InputError("two study cases have the same name", "give each [[cases]] entry its own name")
+    return settings, cases
+
+
+def _specimen_rows(path: str) -> dict[int, dict]:
+    import csv
+
+    try:
+        lines = [ln for ln in Path(path).read_text(encoding="utf-8").splitlines()
+                 if ln.strip() and not ln.lstrip().startswith("#")]
+    except OSError as exc:
+        raise InputError(f"cannot read the specimen table {path}: {exc}", "give [study] specimens_csv") from None
+    return {int(r["specimen"]): r for r in csv.DictReader(lines)}
+
+
+def dask_client(scheduler: str | None, n_workers: int | None = None):
+    """A Dask client: the given scheduler, or a local cluster of one single-threaded
+    worker process per core (each case's compiled loops then run on one thread)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler {scheduler}: {exc}",
+                             "start it (dask scheduler) or leave --scheduler out for a local cluster") from None
+    n = n_workers or max(1, os.cpu_count() or 1)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    return Client(cluster)
+
+
+def _threads_for_worker() -> int:
+    try:
+        from dask.distributed import get_worker
+
+        return max(1, int(get_worker().state.nthreads))
+    except (ImportError, ValueError, AttributeError):
+        return max(1, os.cpu_count() or 1)
+
+
+def build_specimen_task(case: dict, path: str) -> str:
+    """Dask task: build the case's specimen once and save it (kept when present)."""
+    from bonesph.experiment.assemble import build_specimen
+    from bonesph.experiment.case import parse_case
+    from bonesph.io.specimen_file import save_specimen
+
+    if not Path(path).exists():
+        import numba
+
+        numba.set_num_threads(min(numba.config.NUMBA_NUM_THREADS, _threads_for_worker()))
+        save_specimen(path, build_specimen(parse_case(case), command="bonesph study"))
+    return path
+
+
+def run_case_task(case: dict, folder: str, device: str = "cpu") -> dict:
+    """Dask task: run one case into ``folder`` (resumed when it has a checkpoint, skipped
+    when complete); returns its summary."""
+    import numba
+
+    from bonesph.experiment.case import parse_case
+    from bonesph.experiment.run import run_case
+
+    numba.set_num_threads(min(numba.config.NUMBA_NUM_THREADS, _threads_for_worker()))
+    folder_p = Path(folder)
+    rec = folder_p / "run.json"
+    if rec.exists():
+        status = json.loads(rec.read_text()).get("status")
+        if status == "complete" and (folder_p / "summary.json").exists():
+            return json.loads((folder_p / "summary.json").read_text())
+        if not (folder_p / "checkpoint.h5").exists():
+            import shutil
+
+            shutil.rmtree(folder_p)
+    resume = (folder_p / "checkpoint.h5").exists()
+    return run_case(parse_case(case), folder_p, device=device, resume=resume, echo=lambda s: None,
+                    command="bonesph study", progress=False)
+
+
+def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, retries: int = 1,
+              device: str = "cpu", echo: Callable[[str], None] = print, tag: str = "cases") -> tuple[dict, dict]:
+    """Build each distinct specimen once, then run every case, through ``client``.
+
+    Returns:
+        (summaries by name, failures by name -> error text).
+    """
+    from dask.distributed import as_completed
+
+    out = Path(out)
+    (out / "specimens").mkdir(parents=True, exist_ok=True)
+    spec_futures = {}
+    final = []
+    for name, row, case in cases:
+        spec = case.get("specimen", {})
+        if spec.get("source", "synthetic") == "file":
+            final.append((name, case))
+            continue
+        key = json.dumps(spec, sort_keys=True)
+        if key not in spec_futures:
+            import hashlib
+
+            # named by content, so studies and calibrations can share built specimens
+            tag_row = f"row{row}_" if row is not None else ""
+            path = out / "specimens" / f"specimen_{tag_row}{hashlib.sha1(key.encode()).hexdigest()[:10]}.h5"
+            spec_futures[key] = (path, client.submit(build_specimen_task, case, str(path), pure=False,
+                                                     retries=retries))
+        path, fut = spec_futures[key]
+        c = copy.deepcopy(case)
+        keep = {k: v for k, v in spec.items() if k in ("resin_mm", "jacket", "resin_bottom")}
+        c["specimen"] = {"source": "file", "path": str(path), **keep}
+        final.append((name, c, fut))
+    summaries, failures = {}, {}
+    futures = {}
+    for item in final:
+        name, c = item[0], item[1]
+        deps = item[2] if len(item) > 2 else None
+        fut = client.submit(_after, deps, run_case_task, c, str(out / tag / name), device, pure=False,
+                            retries=retries)
+        futures[fut] = name
+    for fut in as_completed(list(futures)):
+        name = futures[fut]
+        try:
+            summaries[name] = fut.result()
+            s = summaries[name]
+            echo(f"  {name}: done ({s['particles']} particles, {s['steps']} steps, {s['wall_s']:.0f} s, "
+                 f"peak {s['peak_force_n']:.1f} N)")
+        except Exception as exc:  # reported, never silently dropped
+            failures[name] = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+            echo(f"  {name}: FAILED after {retries} retries: {failures[name]}")
+    return summaries, failures
+
+
+def _after(dep, fn, *args):
+    """Run fn(*args) once the dependency (a specimen path) is ready."""
+    return fn(*args)
+
+
+def predicted_rows(cases, summaries) -> list[tuple[int, str, float, float]]:
+    """The rows of predicted_forces.csv: force at every 1 mm after the re-zeroing."""
+    rows = []
+    for name, row, case in cases:
+        s = summaries.get(name)
+        if s is None or row is None:
+            continue
+        tip = "sharp" if case["indenter"]["tip"] == "cone" else "flat"
+        for p in s["forces_at_mm"]:
+            rows.append((row, tip, p["displacement_mm"], p["force_n"]))
+    return rows
+
+
+def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, device: str = "cpu",
+              echo: Callable[[str], None] = print, client: Any = None) -> dict:
+    """Run the study into ``out``: cases/, specimens/, predicted_forces.csv, the
+    statistics report (when measured forces are given) and study_summary.json."""
+    from bonesph.analysis.agreement import agreement, bv_tv_from_specimens_csv, read_forces, write_forces
+    from bonesph.experiment.records import write_json
+
+    settings, cases = expand_study(data)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    own = client is None
+    client = client or dask_client(scheduler)
+    try:
+        echo(f"study {settings['name']}: {len(cases)} cases on {len(client.scheduler_info()['workers'])} "
+             "Dask workers")
+        summaries, failures = run_cases(client, cases, out, retries=settings["retries"], device=device, echo=echo)
+    finally:
+        if own:
+            client.close()
+    rows = predicted_rows(cases, summaries)
+    write_forces(out / "predicted_forces.csv", rows,
+                 comment=f"bonesph study {settings['name']}: force at every 1 mm after the "
+                         "re-zeroing where the force first reaches the case's zero_force_n")
+    result = {"name": settings["name"], "cases": {n: {"status": "complete" if n in summaries else "failed",
+                                                      "error": failures.get(n),
+                                                      "peak_force_n": summaries.get(n, {}).get("peak_force_n"),
+                                                      "wall_s": summaries.get(n, {}).get("wall_s")}
+                                                  for n, _, _ in cases}}
+    if settings["measured"] and rows:
+        from bonesph.analysis.report import write_report
+
+        m = read_forces(settings["measured"])
+        p = read_forces(out / "predicted_forces.csv")
+        try:
+            stats = agreement(m, p, bv_tv=bv_tv_from_specimens_csv(settings["specimens_csv"]))
+            write_report(out / "report", stats, m, p)
+            result["statistics"] = {k: v for k, v in stats.items() if k != "pairs"}
+        except InputError as exc:
+            result["statistics"] = {"error": str(exc)}
+    write_json(out / "study_summary.json", result)
+    if failures:
+        echo(f"{len(failures)} case(s) failed: {', '.join(failures)}; re-run the study to retry them")
+    return result

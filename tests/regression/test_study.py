@@ -1,0 +1,123 @@
+"""The study and calibration layers through a local Dask cluster, on tiny blocks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bonesph.errors import InputError
+
+
+def _study(shared_data, **study):
+    return {
+        "name": "tiny",
+        "study": {"specimens": [1, 4], "measured": str(shared_data / "calibration_forces.csv"),
+                  "specimens_csv": str(shared_data / "specimens.csv"), **study},
+        "base": {"specimen": {"size_mm": [3.0, 3.0, 4.0], "jacket": "wall", "pool": 4},
+                 "indenter": {"diameter_mm": 1.2},
+                 "loading": {"depth_mm": 2.2, "zero_force_n": 0.3},
+                 "output": {"density_mm": 1.1, "snapshot_mm": 1.1, "frame_mm": 0.5, "video": False}},
+    }
+
+
+@pytest.fixture(scope="module")
+def client():
+    from bonesph.experiment.study import dask_client
+
+    c = dask_client(None, n_workers=2)
+    yield c
+    c.close()
+
+
+def test_study_expansion_and_its_errors(shared_data):
+    from bonesph.experiment.study import expand_study
+
+    settings, cases = expand_study(_study(shared_data))
+    assert [(n, r, c["indenter"]["tip"]) for n, r, c in cases] == [("specimen1-flat", 1, "flat"),
+                                                                    ("specimen4-cone", 4, "cone")]
+    assert cases[0][2]["specimen"]["specimen_row"] == 1
+    with pytest.raises(InputError, match="not in"):
+        expand_study(_study(shared_data, specimens=[9]))
+    bad = _study(shared_data)
+    bad["base"]["indenter"]["diameter_mm"] = 9.0
+    with pytest.raises(InputError, match="not smaller than the specimen"):
+        expand_study(bad)
+    with pytest.raises(InputError, match="unknown key"):
+        expand_study({**_study(shared_data), "sudy": {}})
+
+
+def test_study_runs_skips_done_cases_and_writes_predicted_forces(shared_data, tmp_path, client):
+    from bonesph.analysis.agreement import read_forces
+    from bonesph.experiment.study import run_study
+
+    out = tmp_path / "study"
+    res = run_study(_study(shared_data), out, client=client, echo=lambda s: None)
+    assert all(c["status"] == "complete" for c in res["cases"].values())
+    pred = read_forces(out / "predicted_forces.csv")
+    assert set(pred.specimen.tolist()) <= {1, 4} and len(pred) >= 1
+    assert np.all(np.isin(pred.displacement_mm, [1.0, 2.0]))
+    assert len(list((out / "specimens").glob("*.h5"))) == 2
+    # a re-run finds both cases complete and keeps them
+    stamp = (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns
+    run_study(_study(shared_data), out, client=client, echo=lambda s: None)
+    assert (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns == stamp
+
+
+def test_failed_case_is_reported_not_dropped(shared_data, tmp_path, client):
+    """A case that cannot run (its specimen file is not a specimen) is retried, then
+    reported as failed in study_summary.json."""
+    from bonesph.experiment.study import run_study
+
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5")
+    data = _study(shared_data)
+    data["cases"] = [{"name": "broken", "specimen_row": 1, "overrides": {"specimen": {"source": "file",
+                                                                                       "path": str(junk)}}}]
+    res = run_study(data, tmp_path / "s", client=client, echo=lambda s: None)
+    assert res["cases"]["broken"]["status"] == "failed" and res["cases"]["broken"]["error"]
+    summary = json.loads((tmp_path / "s" / "study_summary.json").read_text())
+    assert summary["cases"]["broken"]["status"] == "failed"
+
+
+def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
+    """One trial fits the stress scale exactly: the material file it writes, applied to a
+    fresh run, reproduces the trial's scaled error (force similarity)."""
+    from bonesph.analysis.agreement import read_forces, write_forces
+    from bonesph.experiment.calibrate import calibrate
+
+    # the tiny runs reach 2.2 mm: keep the measured points they can predict (the
+    # calibration counts a missing prediction as a 100 % error, the statistics skip it)
+    m = read_forces(shared_data / "calibration_forces.csv")
+    measured = tmp_path / "measured.csv"
+    write_forces(measured, [(int(s), t, float(d), float(f)) for s, t, d, f in
+                            zip(m.specimen, m.tip, m.displacement_mm, m.force_n) if d <= 1.0])
+    res = calibrate(_study(shared_data, measured=str(measured)), measured, tmp_path / "cal",
+                    fit=["E", "f_y", "f_r"], max_iterations=0, client=client, echo=lambda s: None)
+    assert res["trials"] == 1
+    p = res["parameters"]
+    # the scale multiplies E, f_y and f_r alike: their ratios are the defaults'
+    assert p["youngs_modulus_mpa"] / p["yield_stress_mpa"] == pytest.approx(300.0 / 5.0, rel=1e-12)
+    assert p["residual_stress_mpa"] / p["yield_stress_mpa"] == pytest.approx(0.2, rel=1e-12)
+    assert p["yield_stress_mpa"] > 5.0  # the tiny blocks need a stiffer tissue to carry the study's forces
+    text = (tmp_path / "cal" / "fitted_material.toml").read_text()
+    assert "[materials.bone]" in text
+    for name in ("trials.csv", "convergence.png", "calibration.json"):
+        assert (tmp_path / "cal" / name).is_file()
+    # a fresh study with the fitted material file scores the same error (the scaled run is the
+    # trial's trajectory in rescaled time, so only round-off separates them; 2 points allowed)
+    from bonesph.experiment.study import run_study
+
+    data = _study(shared_data, measured=str(measured))
+    data["base"]["materials"] = {"file": str(tmp_path / "cal" / "fitted_material.toml")}
+    run_study(data, tmp_path / "check", client=client, echo=lambda s: None)
+    pred = read_forces(tmp_path / "check" / "predicted_forces.csv")
+    got = {(int(s), float(d)): float(f) for s, d, f in zip(pred.specimen, pred.displacement_mm, pred.force_n)}
+    want = read_forces(measured)
+    errs = [abs(got.get((int(s), float(d)), 0.0) - f) / f
+            for s, d, f in zip(want.specimen, want.displacement_mm, want.force_n)]
+    assert 100 * np.mean(errs) == pytest.approx(res["mape_percent"], abs=2.0)
+    with pytest.raises(InputError, match="unknown parameter"):
+        calibrate(_study(shared_data), measured, tmp_path / "x", fit=["G"],
+                  client=client)
