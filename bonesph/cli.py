@@ -359,13 +359,18 @@ def study_cmd(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786); "
                                             "default: a local cluster, one worker per core."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local cluster size (default: one per core)."),
 ) -> None:
     """Run a set of indentation cases through Dask; write predicted_forces.csv and the statistics report [N, mm]."""
-    from bonesph.experiment.study import load_study, run_study
+    from bonesph.experiment.study import dask_client, load_study, run_study
 
     data = load_study(study)
     folder = out if out is not None else study.resolve().parent / f"{data.get('name', 'study')}-study"
-    res = run_study(data, folder, scheduler=scheduler, device=device, echo=typer.echo)
+    client = dask_client(scheduler, n_workers=workers)
+    try:
+        res = run_study(data, folder, device=device, echo=typer.echo, client=client)
+    finally:
+        client.close()
     failed = [n for n, c in res["cases"].items() if c["status"] != "complete"]
     st = res.get("statistics")
     if st and "ccc" in st:
