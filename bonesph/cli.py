@@ -44,17 +44,9 @@ def _progress(description: str):
 
 
 def _print_json(obj) -> None:
-    typer.echo(json.dumps(obj, indent=2, default=_json_default))
+    from bonesph.io.jsonio import json_default
 
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, (tuple, set)):
-        return list(o)
-    return str(o)
+    typer.echo(json.dumps(obj, indent=2, default=json_default))
 
 
 @specimen_app.command("from-scan")

@@ -48,7 +48,7 @@ def _fmt(v, spec: str) -> str:
 
 def write_report(folder: Path, res: dict, measured: ForceTable, predicted: ForceTable) -> Path:
     """scatter.png, bland_altman.png, curves.png, stats.json and report.html in ``folder``."""
-    from bonesph.experiment.records import write_json
+    from bonesph.io.jsonio import write_json
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

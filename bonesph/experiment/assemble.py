@@ -175,7 +175,6 @@ def build_experiment(case: Case, specimen) -> Experiment:
     from bonesph.specimen.model import BONE, RESIN
     from bonesph.sph.indenters import Indenter
     from bonesph.sph.model import Loading, build_model
-    from bonesph.sph.settings import SolverSettings
 
     sp = np.asarray(specimen.spacing_mm, float)
     if sp.max() - sp.min() > 1e-9 * sp.max():
@@ -205,6 +204,8 @@ def build_experiment(case: Case, specimen) -> Experiment:
         scaling = max(1.0, (rpar.wave_speed / bpar.wave_speed) ** 2) if resin.size else 1.0
     rmod, rpar = resin_params(case, scaling)
     speed = lo.speed_mm_s if lo.speed_mm_s is not None else lo.speed_fraction * bpar.wave_speed
+    if not math.isfinite(speed) or speed <= 0:
+        raise InputError(f"indenter speed {speed!r} mm/s is not positive", "give loading.speed_mm_s > 0")
     ind = case.indenter
     if ind.tip == "flat":
         indenter = Indenter.flat(diameter_mm=ind.diameter_mm, centre_xy=(cx, cy), tip_z=-gap)
@@ -230,10 +231,7 @@ def build_experiment(case: Case, specimen) -> Experiment:
     loading = Loading(indenter=indenter, indenter_speed_mm_s=speed, ramp_time_s=2.0 * lo.ramp_mm / speed,
                       stop_offset_mm=travel, friction_coefficient=ind.friction,
                       contact_stiffness_n_per_mm=k_contact, contact_radius_mm=0.5 * dx, **support)
-    sv = case.solver
-    settings = SolverSettings(kernel=sv.kernel, h_factor=sv.h_factor, kernel_correction=sv.kernel_correction,
-                              av_alpha=sv.av_alpha, av_beta=sv.av_beta, artificial_stress_eps=sv.artificial_stress_eps,
-                              xsph_eps=sv.xsph_eps, cfl=sv.cfl, damping_per_s=sv.damping_per_s, dtype=sv.dtype)
+    settings = case.solver.settings()
     mats = [("bone", bmod, bpar, bone)]
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
@@ -248,7 +246,5 @@ def build_experiment(case: Case, specimen) -> Experiment:
         "roller_particles": int(on.size),
         "loading_time_s": travel / speed + lo.ramp_mm / speed,
     }
-    if not math.isfinite(speed) or speed <= 0:
-        raise InputError(f"indenter speed {speed!r} mm/s is not positive", "give loading.speed_mm_s > 0")
     return Experiment(model=model, specimen=specimen, start_gap_mm=gap, travel_mm=travel, speed_mm_s=speed,
                       resin_mass_scaling=scaling, derived=derived)

@@ -50,8 +50,7 @@ def _bone_defaults(case: dict) -> dict:
 def _shape_to_params(theta: dict, base: dict, scale_free: bool) -> dict:
     """Search coordinates (logs) -> the four parameters (before the closed-form scale)."""
     p = dict(base)
-    if scale_free:
-        p["f_y"] = base["f_y"]
+    if scale_free:  # f_y stays the base's; the scale is solved per trial
         if "E_over_fy" in theta:
             p["E"] = base["f_y"] * math.exp(theta["E_over_fy"])
         if "fr_over_fy" in theta:
@@ -118,7 +117,8 @@ def calibrate(data: dict, measured_path: str | Path, out: str | Path, *, fit=("E
         {"parameters", "mape_percent", "trials", "iterations", "history"}.
     """
     from bonesph.analysis.agreement import read_forces
-    from bonesph.experiment.records import read_force_log, write_json
+    from bonesph.experiment.records import read_force_log
+    from bonesph.io.jsonio import write_json
     from bonesph.experiment.study import dask_client, expand_study, run_cases
 
     fit = tuple(fit)

@@ -23,6 +23,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from bonesph.errors import InputError
 from bonesph.experiment.units import convert
+from bonesph.sph.materials.resin import ResinParams
+from bonesph.sph.materials.softened_von_mises import SoftenedVonMisesParams
+from bonesph.sph.settings import SolverSettings
+
+# the defaults of the case live in the solver's own dataclasses (one source)
+_BONE = SoftenedVonMisesParams()
+_RESIN = ResinParams()
+_SOLVER = SolverSettings()
 
 __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "SHARED_SPECIMENS_CSV"]
 
@@ -104,12 +112,12 @@ class BoneSection(_Section):
     """The study's softened von Mises bone (SPEC section 3)."""
 
     model: Literal["softened_von_mises", "elastic"] = "softened_von_mises"
-    youngs_modulus_mpa: float = 300.0
-    poisson_ratio: float = 0.3
-    density_t_per_mm3: float = 1.9e-9
-    yield_stress_mpa: float = 5.0
-    fracture_strain: float = 0.5
-    residual_stress_mpa: float = 1.0
+    youngs_modulus_mpa: float = _BONE.youngs_modulus_mpa
+    poisson_ratio: float = _BONE.poisson_ratio
+    density_t_per_mm3: float = _BONE.density_t_per_mm3
+    yield_stress_mpa: float = _BONE.yield_stress_mpa
+    fracture_strain: float = _BONE.fracture_strain
+    residual_stress_mpa: float = _BONE.residual_stress_mpa
     curve: Optional[list[tuple[float, float]]] = Field(None, description="(total strain, stress MPa) from yield")
 
     @model_validator(mode="after")
@@ -123,16 +131,14 @@ class BoneSection(_Section):
 class ResinSection(_Section):
     """The epoxy-putty jacket (elastic; optional yield)."""
 
-    youngs_modulus_mpa: float = 2000.0
-    poisson_ratio: float = 0.35
-    density_t_per_mm3: float = 1.7e-9
-    yield_stress_mpa: Optional[float] = None
+    youngs_modulus_mpa: float = _RESIN.youngs_modulus_mpa
+    poisson_ratio: float = _RESIN.poisson_ratio
+    density_t_per_mm3: float = _RESIN.density_t_per_mm3
+    yield_stress_mpa: Optional[float] = _RESIN.yield_stress_mpa
 
     @model_validator(mode="after")
     def _check(self) -> "ResinSection":
-        from bonesph.sph.materials import resin
-
-        _as_value_error(resin.ResinParams, **self.model_dump())
+        _as_value_error(ResinParams, **self.model_dump())
         return self
 
 
@@ -205,17 +211,28 @@ class LoadingSection(_Section):
 class SolverSection(_Section):
     """Numerical settings (bonesph.sph.settings.SolverSettings; defaults there)."""
 
-    kernel: Literal["cubic", "wendland_c2"] = "cubic"
-    h_factor: float = 1.2
-    kernel_correction: bool = True
-    av_alpha: float = 1.0
-    av_beta: float = 0.0
-    artificial_stress_eps: float = 0.0
-    xsph_eps: float = 0.0
-    cfl: float = 0.3
-    damping_per_s: float = 0.0
-    dtype: Literal["float64", "float32"] = "float64"
+    kernel: Literal["cubic", "wendland_c2"] = _SOLVER.kernel
+    h_factor: float = _SOLVER.h_factor
+    kernel_correction: bool = _SOLVER.kernel_correction
+    av_alpha: float = _SOLVER.av_alpha
+    av_beta: float = _SOLVER.av_beta
+    artificial_stress_eps: float = _SOLVER.artificial_stress_eps
+    xsph_eps: float = _SOLVER.xsph_eps
+    cfl: float = _SOLVER.cfl
+    damping_per_s: float = _SOLVER.damping_per_s
+    dtype: Literal["float64", "float32"] = _SOLVER.dtype
     contact_stiffness_factor: float = Field(1.0, description="penalty k = factor x E_bone x spacing [N/mm]")
+
+    def settings(self) -> SolverSettings:
+        """The solver settings of this section (the other settings at their defaults)."""
+        return SolverSettings(**self.model_dump(exclude={"contact_stiffness_factor"}))
+
+    @model_validator(mode="after")
+    def _check(self) -> "SolverSection":
+        _as_value_error(self.settings)  # out-of-range settings fail before any computing
+        if not self.contact_stiffness_factor > 0:
+            raise ValueError(f"contact_stiffness_factor = {self.contact_stiffness_factor} must be positive")
+        return self
 
 
 class OutputSection(_Section):

@@ -61,7 +61,8 @@ def run_demo(out: str | Path, *, echo: Callable[[str], None] = print, device: st
     """
     from bonesph.experiment.assemble import build_specimen, precheck
     from bonesph.experiment.figures import plot_comparison
-    from bonesph.experiment.records import read_force_log, write_json
+    from bonesph.experiment.records import read_force_log
+    from bonesph.io.jsonio import write_json
     from bonesph.experiment.run import run_case
     from bonesph.io.progress import progress_reporter
     from bonesph.io.specimen_file import load_specimen, save_specimen

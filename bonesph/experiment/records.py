@@ -16,7 +16,7 @@ from bonesph.errors import InputError
 from bonesph.io.atomic import atomic_path
 from bonesph.sph.model import State
 
-__all__ = ["FORCE_COLUMNS", "ForceLog", "read_force_log", "save_checkpoint", "load_checkpoint", "write_json"]
+__all__ = ["FORCE_COLUMNS", "ForceLog", "read_force_log", "save_checkpoint", "load_checkpoint"]
 
 #: force_displacement.csv columns (units in the names; energies in mJ = N mm).
 FORCE_COLUMNS = ("step", "time_s", "displacement_mm", "force_N", "n_contact", "kinetic_mJ", "internal_mJ",
@@ -117,19 +117,3 @@ def load_checkpoint(path: Path) -> tuple[State, dict]:
     except OSError as exc:
         raise InputError(f"cannot read the checkpoint {path}: {exc}", "start the run again in a new folder") from None
     return State(**kw), progress
-
-
-def write_json(path: Path, obj) -> None:
-    """JSON, atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, default=_default) + "\n", encoding="utf-8")
-
-
-def _default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (tuple, set)):
-        return list(o)
-    return str(o)

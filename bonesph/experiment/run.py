@@ -34,7 +34,8 @@ import numpy as np
 from bonesph import __version__
 from bonesph.errors import InputError
 from bonesph.experiment.case import Case, load_case, resolved_toml
-from bonesph.experiment.records import ForceLog, load_checkpoint, read_force_log, save_checkpoint, write_json
+from bonesph.experiment.records import ForceLog, load_checkpoint, read_force_log, save_checkpoint
+from bonesph.io.jsonio import write_json
 
 __all__ = ["run_case", "RunInterrupted", "summarise"]
 
@@ -282,7 +283,6 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
     except Exception as exc:
         record.update(status="failed", error=str(exc), wall_s=prog["wall_s"] + time.perf_counter() - t_start)
         write_json(record_path, record)
-        log.close()
         raise
     finally:
         log.close()
@@ -390,7 +390,6 @@ class _Post:
 
         self.case, self.exp, self.out = case, exp, Path(out)
         m = exp.model
-        spec = exp.specimen
         self.bone = m.materials[0].idx
         self.tissue = float(m.rho0[self.bone[0]]) if self.bone.size else 1.0
         self.grid = _density_grid(case, exp)
@@ -402,8 +401,9 @@ class _Post:
         self.extent = _extent(self.grid)
 
     # ------------------------------------------------------------------ the fields
-    def delta(self, st) -> np.ndarray:
-        """Smoothed relative-density change [z, y, x], NaN inside the indenter."""
+    def delta(self, st) -> tuple[np.ndarray, np.ndarray]:
+        """(smoothed relative-density change [z, y, x], NaN inside the indenter; the
+        unsmoothed apparent density it came from [t/mm^3])."""
         from bonesph.analysis.compaction import compaction_delta, deposit, outside_indenter
 
         m = self.exp.model
@@ -423,9 +423,9 @@ class _Post:
 
     def outputs(self, st, d: float, prog: dict, done: bool) -> None:
         o = self.case.output
-        delta = None
+        delta = rho = None
         if o.video and ((d >= prog["next_frame"] and d >= 0) or done):
-            delta, _ = self.delta(st)
+            delta, rho = self.delta(st)
             name = f"frame_{len(prog['frames']):04d}.npy"
             (self.out / "frames").mkdir(exist_ok=True)
             from bonesph.io.atomic import atomic_path
@@ -441,8 +441,8 @@ class _Post:
                 prog["next_snapshot"] += o.snapshot_mm
         if (d >= prog["next_density"] and d >= 0) or done:
             if delta is None:
-                delta, _ = self.delta(st)
-            self.density_outputs(st, d, delta, prog)
+                delta, rho = self.delta(st)
+            self.density_outputs(rho, d, delta, prog)
             while prog["next_density"] <= d:
                 prog["next_density"] += o.density_mm
 
@@ -454,7 +454,7 @@ class _Post:
         dev = sig - np.trace(sig, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
         vm = np.sqrt(1.5 * (dev * dev).sum(axis=(1, 2)))
         mat_id = np.zeros(m.n, np.uint8)
-        for k, b in enumerate(m.materials):
+        for b in m.materials:
             mat_id[b.idx] = 0 if b.name == "bone" else 1
         eps_p = st.mat[:, 0].astype(np.float64) if st.mat.shape[1] else np.zeros(m.n)
         name = f"snapshot_{len(prog['snapshots']):04d}.vtp"
@@ -466,15 +466,13 @@ class _Post:
         prog["snapshots"].append({"file": f"snapshots/{name}", "depth_mm": d, "time_s": st.t})
         write_pvd(self.out / "snapshots.pvd", [(s["depth_mm"], s["file"]) for s in prog["snapshots"]])
 
-    def density_outputs(self, st, d: float, delta: np.ndarray, prog: dict) -> None:
+    def density_outputs(self, rho: np.ndarray, d: float, delta: np.ndarray, prog: dict) -> None:
         import tifffile
 
-        from bonesph.analysis.compaction import G_PER_CM3, deposit, figure_of_merit
+        from bonesph.analysis.compaction import G_PER_CM3, figure_of_merit
         from bonesph.experiment.figures import plot_compaction_map
         from bonesph.io.atomic import atomic_path
 
-        m = self.exp.model
-        rho = deposit(st.x[self.bone], m.mass[self.bone], self.grid)
         tag = f"{d:05.2f}mm"
         (self.out / "density").mkdir(exist_ok=True)
         v = self.grid.voxel_mm

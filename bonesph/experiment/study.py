@@ -233,7 +233,7 @@ def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, r
     for name, row, case in cases:
         spec = case.get("specimen", {})
         if spec.get("source", "synthetic") == "file":
-            final.append((name, case))
+            final.append((name, case, None))
             continue
         key = json.dumps(spec, sort_keys=True)
         if key not in spec_futures:
@@ -251,9 +251,7 @@ def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, r
         final.append((name, c, fut))
     summaries, failures = {}, {}
     futures = {}
-    for item in final:
-        name, c = item[0], item[1]
-        deps = item[2] if len(item) > 2 else None
+    for name, c, deps in final:
         fut = client.submit(_after, deps, run_case_task, c, str(out / tag / name), device, pure=False,
                             retries=retries)
         futures[fut] = name
@@ -293,7 +291,7 @@ def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, devi
     """Run the study into ``out``: cases/, specimens/, predicted_forces.csv, the
     statistics report (when measured forces are given) and study_summary.json."""
     from bonesph.analysis.agreement import agreement, bv_tv_from_specimens_csv, read_forces, write_forces
-    from bonesph.experiment.records import write_json
+    from bonesph.io.jsonio import write_json
 
     settings, cases = expand_study(data)
     out = Path(out)

@@ -26,8 +26,8 @@ class SolverSettings:
             thin_struts.py, uniaxial compression, E_app/E for struts 1/2/3/4/6 particles
             wide): uncorrected 0.13/0.37/0.52/0.60/0.68, corrected
             1.28/1.02/1.04/1.03/1.04 (1.38 for one particle before the s_min
-            regularisation); a P-wave in a 6 x 6 particle column travels 15 % slow uncorrected, 0.8 %
-            corrected. Trabeculae are 1-3 particles thick, hence the default.
+            regularisation); a P-wave in a 6 x 6 particle column travels 15 % slow
+            uncorrected, 0.8 % corrected. Trabeculae are 1-3 particles thick, hence the default.
         correction_det_min: the singularity threshold of the correction matrix (which
             is the identity in a full neighbourhood).
         correction_min_singular: s_min, the smallest singular value of the moment matrix

@@ -46,6 +46,7 @@ def _case(**sections):
     ({"indenter": {"tip": "screw"}}, "indenter.tip"),
     ({"loading": {"depth_mm": "ten"}}, "loading"),
     ({"indenter": {"friction": -0.1}}, "friction"),
+    ({"solver": {"cfl": 2.0}}, "solver setting cfl = 2.0 is out of range"),
 ])
 def test_bad_cases_name_the_key(sections, message):
     with pytest.raises(InputError, match=message):
