@@ -27,6 +27,7 @@ fill_candidates_body = _F.fill_candidates_body
 correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
 forces_body = _F.forces_body
+forces_half_body = _F.forces_half_body
 gradient_body = _F.gradient_body
 stress_term_body = _F.stress_term_body
 gradient2_body = _F.gradient2_body
@@ -59,6 +60,19 @@ class _TwoWay:
     def __call__(self, first, *args):
         f = self.serial if first.shape[0] < self.serial_below else self.parallel
         return f(first, *args)
+
+
+@nb.njit(cache=True)
+def max_sq_displacement(x, x_ref):
+    """max_i |x_i - x_ref_i|^2 [mm^2] (the Verlet lists' rebuild test), in float64."""
+    worst = 0.0
+    for i in range(x.shape[0]):
+        d = 0.0
+        for a in range(3):
+            e = float(x[i, a]) - x_ref[i, a]
+            d += e * e
+        worst = max(worst, d)
+    return worst
 
 
 @nb.njit(cache=True)
@@ -137,27 +151,100 @@ def velocity_gradient(x, v, m, rho, start, jlist, gw, C, use_correction, L):
 
 @_TwoWay
 def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L):
-    """Correction matrices and (corrected) velocity gradients in one pass (gradient_body)."""
-    for i in nb.prange(x.shape[0]):
+    """Correction matrices and (corrected) velocity gradients in one pass (gradient_body),
+    over blocks of 64 particles (the four scratch matrices allocated once a block)."""
+    n = x.shape[0]
+    nblock = (n + 63) // 64
+    for blk in nb.prange(nblock):
         Mt = np.empty((3, 3))
         out = np.empty((3, 3))
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
-        gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q)
+        for i in range(64 * blk, min(64 * blk + 64, n)):
+            gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out,
+                          S, Q)
 
 
-@_TwoWay
-def forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
-           av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as):
-    """Accelerations [mm/s^2] and stabilisation powers of every particle: first
-    B = sigma C / rho^2 per particle, then the pair sums (see forces_body)."""
-    n = x.shape[0]
-    B = np.empty((n, 3, 3), dtype=sig.dtype)
-    for i in nb.prange(n):
+def _forces_full(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
+                 w_dp, acc, power_av, power_as, B):
+    """Full rows, one thread: B per particle, then forces_body."""
+    for i in range(x.shape[0]):
         stress_term_body(i, sig, C, rho, use_correction, B)
-    for i in nb.prange(n):
+    for i in range(x.shape[0]):
         forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
                     power_av, power_as)
+
+
+def _forces_half(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
+                 w_dp, acc, power_av, power_as, B, P):
+    """Each pair once, on all cores: the particles split into P.shape[0] contiguous chunks,
+    chunk t accumulating into its own P[t] (forces_half_body). A chunk starting at lo
+    writes only rows >= lo (j > i >= lo), so only those are zeroed and summed."""
+    n = x.shape[0]
+    for i in nb.prange(n):
+        stress_term_body(i, sig, C, rho, use_correction, B)
+    nchunk = P.shape[0]
+    size = (n + nchunk - 1) // nchunk
+    for t in nb.prange(nchunk):
+        Pt = P[t]
+        for i in range(min(t * size, n), n):
+            for k in range(5):
+                Pt[i, k] = 0.0
+        for i in range(t * size, min(t * size + size, n)):
+            forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp,
+                             Pt)
+    for i in nb.prange(n):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        pav = 0.0
+        pas = 0.0
+        for t in range(min(i // size + 1, nchunk)):
+            a0 += P[t, i, 0]
+            a1 += P[t, i, 1]
+            a2 += P[t, i, 2]
+            pav += P[t, i, 3]
+            pas += P[t, i, 4]
+        acc[i, 0] = a0
+        acc[i, 1] = a1
+        acc[i, 2] = a2
+        power_av[i] = pav
+        power_as[i] = pas
+
+
+class _Forces:
+    """Accelerations [mm/s^2] and stabilisation powers of every particle: first
+    B = sigma C / rho^2 per particle, then the pair sums. Below SERIAL_BELOW particles on
+    one thread over full rows (forces_body, the GPU's loop); above, each pair evaluated
+    once and applied to both particles, on all cores (forces_half_body): the same sums in
+    another order.
+
+    Call: forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
+    av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, P=None), with B
+    (n, 3, 3) and P (chunks, n, 5) float64 reusable work arrays (made when None; P's first
+    dimension, normally the thread count, sets the number of chunks).
+    """
+
+    def __init__(self) -> None:
+        self.serial = nb.njit(cache=True)(_forces_full)
+        self.parallel = nb.njit(parallel=True, cache=True)(_forces_half)
+        self.__doc__ = type(self).__doc__
+
+    def __call__(self, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta,
+                 as_n, w_dp, acc, power_av, power_as, B=None, P=None):
+        n = x.shape[0]
+        if B is None:
+            B = np.empty((n, 3, 3), dtype=sig.dtype)
+        args = (x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
+                w_dp, acc, power_av, power_as, B)
+        if n < SERIAL_BELOW:
+            return self.serial(*args)
+        if P is None or P.shape[1] != n:
+            P = np.empty((nb.get_num_threads(), n, 5))
+        return self.parallel(*args, P)
+
+
+forces = _Forces()
 
 
 def _heavy(fn):
@@ -200,11 +287,13 @@ def pair_vectors2(x, start, jlist, gw, h, A3, n_rows, g):
 
 @_heavy
 def forces2(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, A3, av_alpha, av_beta, as_n, w_dp, acc,
-            power_av, power_as):
-    """Accelerations with the second-order correction: S2 = sigma A3 / rho^2 per particle,
-    then the pair sums (forces2_body), over blocks of 64 particles (one scratch array each)."""
+            power_av, power_as, S2=None):
+    """Accelerations with the second-order correction: S2 = sigma A3 / rho^2 per particle
+    (into ``S2`` (n, 3, 9) when given), then the pair sums (forces2_body), over blocks of
+    64 particles (one scratch array each)."""
     n = x.shape[0]
-    S2 = np.empty((n, 3, 9), dtype=sig.dtype)
+    if S2 is None:
+        S2 = np.empty((n, 3, 9), dtype=sig.dtype)
     for i in nb.prange(n):
         stress_term2_body(i, sig, A3, rho, S2)
     nblock = (n + 63) // 64

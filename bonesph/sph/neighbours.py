@@ -114,6 +114,7 @@ class VerletLists:
         self.candidates = None
         self.rebuilds = 0
         self._buf = None  # pair buffers reused step to step (no fresh pages every step)
+        self._rows = None  # counts and row starts, likewise
 
     def update(self, x: np.ndarray) -> NeighbourList:
         """The pairs of the current positions ``x`` (valid until the next update: the
@@ -121,17 +122,18 @@ class VerletLists:
         from bonesph.sph import _cpu
 
         if self.x_ref is None or self.x_ref.shape != x.shape or \
-                float(np.max(np.sum((x - self.x_ref) ** 2, axis=1))) > (0.5 * self.skin_mm) ** 2:
+                _cpu.max_sq_displacement(x, self.x_ref) > (0.5 * self.skin_mm) ** 2:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
                                                max_per_particle=400)
-            self.x_ref = x.copy()
+            self.x_ref = x.astype(np.float64)
             self.rebuilds += 1
         c = self.candidates
         n = x.shape[0]
-        counts = np.empty(n, dtype=np.int64)
+        if self._rows is None or self._rows[0].shape[0] != n:
+            self._rows = (np.empty(n, dtype=np.int64), np.zeros(n + 1, dtype=np.int64))
+        counts, start = self._rows
         radius = 2.0 * self.h
         _cpu.count_from_candidates(x, c.start, c.j, radius, counts)
-        start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=start[1:])
         npairs = int(start[-1])
         if self._buf is None or self._buf[0].shape[0] < npairs or self._buf[1].dtype != x.dtype:

@@ -25,7 +25,8 @@ from bonesph.sph.pair_physics import artificial_stress_tensor, correction_invers
 
 __all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body",
            "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
-           "pair_stabilisation", "quadratic_basis", "pair_basis", "gradient2_body", "pair_vectors2_body",
+           "forces_half_body", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis", "gradient2_body",
+           "pair_vectors2_body",
            "stress_term2_body", "forces2_body", "artificial_stress_body", "xsph_body", "split_body",
            "stress_power_body", "kick_body", "drift_body", "catch_body", "contact_body", "family"]
 
@@ -202,12 +203,14 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_
     from the same sums (equal to correction_body followed by velocity_gradient_body).
     """
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
-    for a in range(3):
-        for b in range(3):
-            Mt[a, b] = 0.0 * x[i, 0]
+    # M^T accumulated in scalars (registers), written to Mt after the pass
+    t00 = t01 = t02 = t10 = t11 = t12 = t20 = t21 = t22 = 0.0 * x[i, 0]
     vi0 = v[i, 0]
     vi1 = v[i, 1]
     vi2 = v[i, 2]
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         f = m[j] / rho[i]
@@ -227,18 +230,28 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_
         l21 += d2 * g1
         l22 += d2 * g2
         if use_correction:
-            e0 = f * (x[j, 0] - x[i, 0])
-            e1 = f * (x[j, 1] - x[i, 1])
-            e2 = f * (x[j, 2] - x[i, 2])
-            Mt[0, 0] += e0 * g0
-            Mt[1, 0] += e0 * g1
-            Mt[2, 0] += e0 * g2
-            Mt[0, 1] += e1 * g0
-            Mt[1, 1] += e1 * g1
-            Mt[2, 1] += e1 * g2
-            Mt[0, 2] += e2 * g0
-            Mt[1, 2] += e2 * g1
-            Mt[2, 2] += e2 * g2
+            e0 = f * (x[j, 0] - xi0)
+            e1 = f * (x[j, 1] - xi1)
+            e2 = f * (x[j, 2] - xi2)
+            t00 += e0 * g0
+            t10 += e0 * g1
+            t20 += e0 * g2
+            t01 += e1 * g0
+            t11 += e1 * g1
+            t21 += e1 * g2
+            t02 += e2 * g0
+            t12 += e2 * g1
+            t22 += e2 * g2
+    if use_correction:
+        Mt[0, 0] = t00
+        Mt[0, 1] = t01
+        Mt[0, 2] = t02
+        Mt[1, 0] = t10
+        Mt[1, 1] = t11
+        Mt[1, 2] = t12
+        Mt[2, 0] = t20
+        Mt[2, 1] = t21
+        Mt[2, 2] = t22
     if use_correction:
         active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
         for a in range(3):
@@ -319,50 +332,91 @@ def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av
     return s0, s1, s2, pav, pas
 
 
+def pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n, w_dp):
+    """The momentum term of pair (i, j): t = [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] .
+    grad_i W_ij with B = sigma C / rho^2 (stress_term_body), so that i gets m_j t and j
+    gets -m_i t (every factor in the bracket is symmetric in i, j and grad_j W_ji =
+    -grad_i W_ij, exactly in floating point); and the pair's viscous and artificial-stress
+    powers, the half that goes to each of i and j [mJ/s]. Returns (t0, t1, t2, pav, pas)."""
+    g0 = gw[p, 0]
+    g1 = gw[p, 1]
+    g2 = gw[p, 2]
+    t0 = (B[i, 0, 0] + B[j, 0, 0]) * g0 + (B[i, 0, 1] + B[j, 0, 1]) * g1 + (B[i, 0, 2] + B[j, 0, 2]) * g2
+    t1 = (B[i, 1, 0] + B[j, 1, 0]) * g0 + (B[i, 1, 1] + B[j, 1, 1]) * g1 + (B[i, 1, 2] + B[j, 1, 2]) * g2
+    t2 = (B[i, 2, 0] + B[j, 2, 0]) * g0 + (B[i, 2, 1] + B[j, 2, 1]) * g1 + (B[i, 2, 2] + B[j, 2, 2]) * g2
+    dav = 0.0 * t0
+    das = 0.0 * t0
+    if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
+        s0, s1, s2, dav, das = pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av_beta,
+                                                  as_n, w_dp)
+        t0 += s0
+        t1 += s1
+        t2 += s2
+    return t0, t1, t2, dav, das
+
+
 def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
                 power_av, power_as):
-    """Acceleration of particle i [mm/s^2]:
-    a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij with
-    B = sigma C / rho^2 (stress_term_body); power_av[i] viscous dissipation rate and
-    power_as[i] artificial-stress power (half of each pair's) [mJ/s]."""
+    """Acceleration of particle i [mm/s^2] over its full neighbour row:
+    a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij (pair_force);
+    power_av[i] viscous dissipation rate and power_as[i] artificial-stress power (half of
+    each pair's) [mJ/s]."""
     a0 = 0.0 * x[i, 0]
     a1 = 0.0 * x[i, 0]
     a2 = 0.0 * x[i, 0]
     pav = 0.0 * x[i, 0]
     pas = 0.0 * x[i, 0]
-    A00 = B[i, 0, 0]
-    A01 = B[i, 0, 1]
-    A02 = B[i, 0, 2]
-    A10 = B[i, 1, 0]
-    A11 = B[i, 1, 1]
-    A12 = B[i, 1, 2]
-    A20 = B[i, 2, 0]
-    A21 = B[i, 2, 1]
-    A22 = B[i, 2, 2]
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        g0 = gw[p, 0]
-        g1 = gw[p, 1]
-        g2 = gw[p, 2]
-        t0 = (A00 + B[j, 0, 0]) * g0 + (A01 + B[j, 0, 1]) * g1 + (A02 + B[j, 0, 2]) * g2
-        t1 = (A10 + B[j, 1, 0]) * g0 + (A11 + B[j, 1, 1]) * g1 + (A12 + B[j, 1, 2]) * g2
-        t2 = (A20 + B[j, 2, 0]) * g0 + (A21 + B[j, 2, 1]) * g1 + (A22 + B[j, 2, 2]) * g2
-        if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
-            s0, s1, s2, dav, das = pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha,
-                                                      av_beta, as_n, w_dp)
-            t0 += s0
-            t1 += s1
-            t2 += s2
-            pav += dav
-            pas += das
+        t0, t1, t2, dav, das = pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n,
+                                          w_dp)
         a0 += m[j] * t0
         a1 += m[j] * t1
         a2 += m[j] * t2
+        pav += dav
+        pas += das
     acc[i, 0] = a0
     acc[i, 1] = a1
     acc[i, 2] = a2
     power_av[i] = pav
     power_as[i] = pas
+
+
+def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, P):
+    """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
+    particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
+    pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P is
+    the calling thread's own accumulator (n, 5): summed over threads it equals
+    forces_body's acc, power_av, power_as up to the order of summation. Half the pair
+    evaluations of forces_body (CPU; on the GPU the full rows need no atomics)."""
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    pav = 0.0
+    pas = 0.0
+    mi = m[i]
+    for p in range(start[i], start[i + 1]):
+        j = jlist[p]
+        if j < i:
+            continue
+        t0, t1, t2, dav, das = pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n,
+                                          w_dp)
+        mj = m[j]
+        a0 += mj * t0
+        a1 += mj * t1
+        a2 += mj * t2
+        pav += dav
+        pas += das
+        P[j, 0] -= mi * t0
+        P[j, 1] -= mi * t1
+        P[j, 2] -= mi * t2
+        P[j, 3] += dav
+        P[j, 4] += das
+    P[i, 0] += a0
+    P[i, 1] += a1
+    P[i, 2] += a2
+    P[i, 3] += pav
+    P[i, 4] += pas
 
 
 def quadratic_basis(d0, d1, d2, inv_h, P):
@@ -693,7 +747,8 @@ def family():
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp.correction_inverse, pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body,
             fill_candidates_body, correction_body, velocity_gradient_body, gradient_body, stress_term_body,
-            pair_stabilisation, forces_body, quadratic_basis, pair_basis, gradient2_body, pair_vectors2_body,
+            pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis, pair_basis,
+            gradient2_body, pair_vectors2_body,
             stress_term2_body, forces2_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
             kick_body, drift_body, catch_body, ("revolved_sdf_point", ind._revolved_sdf_point_src),
             ("contact_force_point", ct._contact_force_point_src), contact_body]

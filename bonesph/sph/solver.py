@@ -251,6 +251,24 @@ def _second_order(s) -> bool:
     return bool(s.kernel_correction) and int(s.correction_order) == 2
 
 
+def _threads() -> int:
+    """Numba's thread count (the chunks of the half-pair force loop)."""
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _buffer(st: State, name: str, shape: tuple, dtype) -> np.ndarray:
+    """A work array kept in the state's cache and reused step to step (its contents are
+    whatever the last step left). Fresh arrays of this size cost page faults every step:
+    ~4,700 a step at 100,000 particles, measured."""
+    bufs = st.cache.setdefault("buffers", {})
+    b = bufs.get(name)
+    if b is None or b.shape != shape or b.dtype != np.dtype(dtype):
+        b = bufs[name] = np.empty(shape, dtype)
+    return b
+
+
 class _Work:
     """The pieces of one step (a namespace over the compiled loops)."""
 
@@ -266,8 +284,8 @@ class _Work:
         lo = m.loading
         fixed, roller, pres, pres_v = constraint_arrays(m)
         n = m.n
-        e_parts = np.empty((5, n))
-        f_pres = np.empty((n, 3))
+        e_parts = _buffer(st, "e_parts", (5, n), np.float64)
+        f_pres = _buffer(st, "f_pres", (n, 3), np.float64)
         self.k.kick(st.v, st.acc, dt, m.mass, fixed, roller, pres, pres_v, st.f_contact, st.indenter_speed,
                     m.settings.damping_per_s, e_parts, f_pres)
         book_kick(m, st, e_parts.sum(axis=1), dt, lambda: f_pres)
@@ -287,26 +305,28 @@ class _Work:
         m = self.m
         s = m.settings
         n = m.n
-        active = np.empty(n, st.x.dtype)
-        L = np.empty((n, 3, 3), st.x.dtype)
+        dt_ = st.x.dtype
+        active = _buffer(st, "active", (n,), dt_)
+        L = _buffer(st, "L", (n, 3, 3), dt_)
         if _second_order(s):
-            C = np.empty((n, 3, 9), st.x.dtype)
+            C = _buffer(st, "C2", (n, 3, 9), dt_)
             self.k.gradient2(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, m.h, s.correction_det_min,
                              s.correction_min_singular, s.correction_min_pivot, C, active, L)
         else:
-            C = np.empty((n, 3, 3), st.x.dtype)
+            C = _buffer(st, "C", (n, 3, 3), dt_)
             self.k.gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction,
                             s.correction_det_min, s.correction_min_singular, C, active, L)
         self._C = C
-        D = np.empty_like(L)
-        Wsp = np.empty_like(L)
-        pw = np.empty(n, np.float64)
+        D = _buffer(st, "D", (n, 3, 3), dt_)
+        Wsp = _buffer(st, "W", (n, 3, 3), dt_)
+        pw = _buffer(st, "pw", (n,), np.float64)
         self.k.split_gradient(L, D, Wsp, st.sig, m.mass, st.rho, dt, pw)
         p0 = float(pw.sum())
-        diss = np.zeros(n, st.x.dtype)
+        diss = _buffer(st, "diss", (n,), dt_)
+        diss[:] = 0.0
         for b in m.materials:
             b.module.update_range(st.sig, D, Wsp, dt, st.mat, b.packed, b.idx, diss)
-        pd = np.empty(n, np.float64)
+        pd = _buffer(st, "pd", (n,), np.float64)
         self.k.stress_power(st.sig, D, m.mass, st.rho, diss, pw, pd)
         st.energy["internal"] += 0.5 * (p0 + float(pw.sum())) * dt
         st.energy["plastic_dissipation"] += float(pd.sum())
@@ -329,19 +349,28 @@ class _Work:
                 self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.gw, s.correction_det_min,
                                            s.correction_min_singular, C,
                                            active)
-        R = np.zeros((n, 3, 3), st.x.dtype)
+        dt_ = st.x.dtype
         if s.artificial_stress_eps > 0:
+            R = _buffer(st, "R", (n, 3, 3), dt_)  # every entry written
             self.k.artificial_stress(st.sig, st.rho, s.artificial_stress_eps, R)
-        pav = np.empty(n, st.x.dtype)
-        pas = np.empty(n, st.x.dtype)
-        c = m.c_sound.astype(st.x.dtype)
+        else:
+            R = st.cache.get("R0")  # read only when artificial stress is on: zeros, made once
+            if R is None or R.shape[0] != n or R.dtype != dt_:
+                R = st.cache["R0"] = np.zeros((n, 3, 3), dt_)
+        pav = _buffer(st, "pav", (n,), dt_)
+        pas = _buffer(st, "pas", (n,), dt_)
+        c = st.cache.get("c_sound")
+        if c is None or c.shape[0] != n or c.dtype != dt_:
+            c = st.cache["c_sound"] = m.c_sound.astype(dt_)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
         if _second_order(s):
             self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
-                           s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas)
+                           s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
+                           _buffer(st, "S2", (n, 3, 9), dt_))
         else:
             self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
-                          s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas)
+                          s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
+                          _buffer(st, "B", (n, 3, 3), dt_), _buffer(st, "P", (_threads(), n, 5), np.float64))
         st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt
         st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
         lo = m.loading
@@ -360,9 +389,9 @@ class _Work:
         v_reg = DEFAULT_V_REG_FRACTION * abs(st.indenter_speed)
         if hasattr(lo.indenter, "pack"):
             n = m.n
-            f = np.empty((n, 3))
-            diss = np.empty(n)
-            flag = np.empty(n, np.int64)
+            f = np.empty((n, 3))  # becomes st.f_contact: not a reused buffer
+            diss = _buffer(st, "contact_diss", (n,), np.float64)
+            flag = _buffer(st, "contact_flag", (n,), np.int64)
             self.k.contact(st.x, st.v, st.acc, m.mass, dt, st.indenter_speed, st.indenter_offset_mm,
                            self._packed_indenter(), lo.contact_radius_mm, lo.contact_stiffness_n_per_mm,
                            lo.friction_coefficient, v_reg, f, diss, flag)

@@ -16,6 +16,13 @@ def _cloud(n_side=8, dx=0.1, seed=0):
     return x + rng.uniform(-0.2, 0.2, x.shape) * dx, rng
 
 
+def _random_fields(rng, n):
+    """Masses, densities, velocities and symmetric stresses of n particles, all O(1)."""
+    sig = rng.standard_normal((n, 3, 3))
+    return (rng.uniform(0.9, 1.1, n), rng.uniform(0.9, 1.1, n), rng.standard_normal((n, 3)),
+            sig + sig.transpose(0, 2, 1))
+
+
 @pytest.mark.parametrize("kind", ["cubic", "wendland_c2"])
 def test_compiled_kernels_match_numpy(kind):
     from bonesph.sph import _cpu
@@ -64,11 +71,7 @@ def test_momentum_is_conserved_by_the_pair_forces(order):
     x, rng = _cloud()
     n = len(x)
     nl = build_neighbours(x, 0.12, 0)
-    m = rng.uniform(0.9, 1.1, n)
-    rho = rng.uniform(0.9, 1.1, n)
-    v = rng.standard_normal((n, 3))
-    sig = rng.standard_normal((n, 3, 3))
-    sig = sig + sig.transpose(0, 2, 1)
+    m, rho, v, sig = _random_fields(rng, n)
     L, act = np.empty((n, 3, 3)), np.empty(n)
     R = np.zeros((n, 3, 3))
     _cpu.artificial_stress(sig, rho, 0.3, R)
@@ -88,6 +91,48 @@ def test_momentum_is_conserved_by_the_pair_forces(order):
     scale = np.abs(m[:, None] * acc).sum()
     assert np.abs(total).max() < 1e-12 * scale
     assert pav.sum() >= 0  # viscosity only dissipates
+
+
+@pytest.mark.parametrize("chunks", [1, 2, 3])
+def test_half_pair_forces_equal_full_rows(chunks):
+    """The parallel force loop evaluates each pair once and applies it to both particles
+    (forces_half_body, chunk-private accumulators); the serial loop and the GPU sum full
+    rows (forces_body). The bracket of pair_force is symmetric in i, j and
+    grad_j W_ji = -grad_i W_ij exactly, so both give the same a_i = sum_j m_j t_ij and
+    powers; only the order of summation differs: agreement to 1e-12 of the largest term
+    (float64 round-off over ~50 terms), with viscosity and artificial stress on, for any
+    number of chunks; and the half form conserves momentum to round-off."""
+    from bonesph.sph import _cpu
+    from bonesph.sph.backend import SERIAL_BELOW
+    from bonesph.sph.neighbours import build_neighbours
+
+    x, rng = _cloud(n_side=17)
+    n = len(x)
+    assert n >= SERIAL_BELOW  # the parallel (half-pair) path
+    nl = build_neighbours(x, 0.12, 0)
+    m, rho, v, sig = _random_fields(rng, n)
+    R = np.zeros((n, 3, 3))
+    _cpu.artificial_stress(sig, rho, 0.3, R)
+    C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, 0.2, C, act, L)
+    out = {}
+    for kind in ("full", "half"):
+        acc, pav, pas, B = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3, 3))
+        args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.gw, C, True, 1.0, 0.5, 4, 1.0, acc,
+                pav, pas, B)
+        if kind == "full":
+            _cpu.forces.serial(*args)
+        else:
+            P = np.full((chunks, n, 5), np.nan)  # rows a chunk never writes must not be read
+            _cpu.forces(*args, P)
+        out[kind] = acc, pav, pas
+    scale = np.abs(out["full"][0]).max()
+    np.testing.assert_allclose(out["half"][0], out["full"][0], rtol=0, atol=1e-12 * scale)
+    for k in (1, 2):
+        np.testing.assert_allclose(out["half"][k], out["full"][k], rtol=0,
+                                   atol=1e-12 * np.abs(out["full"][k]).max())
+    acc = out["half"][0]
+    assert np.abs((m[:, None] * acc).sum(axis=0)).max() < 1e-12 * np.abs(m[:, None] * acc).sum()
 
 
 def test_second_order_gradient_is_exact_for_quadratic_fields():
