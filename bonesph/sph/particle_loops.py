@@ -308,12 +308,11 @@ def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av
     if av_alpha > 0.0 or av_beta > 0.0:
         pi_ij = monaghan_viscosity(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], vx, vy, vz, h,
                                    0.5 * (c_sound[i] + c_sound[j]), 0.5 * (rho[i] + rho[j]), av_alpha, av_beta)
-        if pi_ij != 0.0:
-            s0 -= pi_ij * g0
-            s1 -= pi_ij * g1
-            s2 -= pi_ij * g2
-            # pair dissipation m_i m_j Pi_ij v_ij . grad W, half to i
-            pav += 0.5 * m[i] * m[j] * pi_ij * (vx * g0 + vy * g1 + vz * g2)
+        s0 -= pi_ij * g0
+        s1 -= pi_ij * g1
+        s2 -= pi_ij * g2
+        # pair dissipation m_i m_j Pi_ij v_ij . grad W, half to i
+        pav += 0.5 * m[i] * m[j] * pi_ij * (vx * g0 + vy * g1 + vz * g2)
     if as_n > 0:
         fr = w[p] / w_dp
         fn = fr
