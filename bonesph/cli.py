@@ -428,7 +428,8 @@ def study_cmd(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786); "
                                             "default: a local cluster, one worker per core."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local cluster size (default: one per core)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local cluster size (default: one per core); "
+                                          "each worker runs one case at a time on cores // workers threads."),
 ) -> None:
     """Run a set of indentation cases through Dask; write predicted_forces.csv and the statistics report [N, mm]."""
     from bonesph.experiment.study import dask_client, load_study, run_study

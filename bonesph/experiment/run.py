@@ -37,7 +37,7 @@ from bonesph.experiment.case import Case, load_case, resolved_toml
 from bonesph.experiment.records import ForceLog, load_checkpoint, read_force_log, save_checkpoint
 from bonesph.io.jsonio import write_json
 
-__all__ = ["run_case", "RunInterrupted", "summarise"]
+__all__ = ["run_case", "RunInterrupted", "summarise", "sigterm_as_interrupt"]
 
 
 class RunInterrupted(RuntimeError):
@@ -53,7 +53,7 @@ def _versions() -> dict:
 
 
 @contextmanager
-def _sigterm_as_interrupt():
+def sigterm_as_interrupt():
     """SIGTERM raises KeyboardInterrupt inside the loop, so the run record is updated."""
     def handler(signum, frame):
         raise KeyboardInterrupt("SIGTERM")
@@ -283,7 +283,7 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
     stepper = _Stepper(m, state, device)
     status = "complete"
     try:
-        with _sigterm_as_interrupt(), _Reporter(case.name, exp.travel_mm, echo, enabled=progress) as rep:
+        with sigterm_as_interrupt(), _Reporter(case.name, exp.travel_mm, echo, enabled=progress) as rep:
             _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start)
     except KeyboardInterrupt:
         status = "interrupted"

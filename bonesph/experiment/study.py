@@ -153,9 +153,15 @@ def _specimen_rows(path: str) -> dict[int, dict]:
     return {int(r["specimen"]): r for r in csv.DictReader(lines)}
 
 
+#: Set for the worker processes of a local cluster: the cores each one's compiled loops
+#: may use (the machine's cores shared among the workers).
+_THREADS_ENV = "BONESPH_WORKER_THREADS"
+
+
 def dask_client(scheduler: str | None, n_workers: int | None = None):
-    """A Dask client: the given scheduler, or a local cluster of one single-threaded
-    worker process per core (each case's compiled loops then run on one thread)."""
+    """A Dask client: the given scheduler, or a local cluster of n_workers worker
+    processes (default one per core), each running one case at a time with its compiled
+    loops on cores // n_workers threads."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -164,13 +170,27 @@ def dask_client(scheduler: str | None, n_workers: int | None = None):
         except (OSError, TimeoutError) as exc:
             raise InputError(f"cannot reach the Dask scheduler {scheduler}: {exc}",
                              "start it (dask scheduler) or leave --scheduler out for a local cluster") from None
-    n = n_workers or max(1, os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=40)
+    cores = max(1, os.cpu_count() or 1)
+    n = n_workers or cores
+    saved = os.environ.get(_THREADS_ENV)
+    os.environ[_THREADS_ENV] = str(max(1, cores // n))  # inherited by the worker processes
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=40)
+    finally:
+        if saved is None:
+            os.environ.pop(_THREADS_ENV, None)
+        else:
+            os.environ[_THREADS_ENV] = saved
     return Client(cluster)
 
 
 def _threads_for_worker() -> int:
+    """Threads for the compiled loops of a task on this worker: the local cluster's share
+    of the cores, else the worker's own thread count (an external cluster: give each
+    worker as many threads as cores it owns, e.g. dask-jobqueue's ``cores``)."""
+    if os.environ.get(_THREADS_ENV, "").isdigit():
+        return max(1, int(os.environ[_THREADS_ENV]))
     try:
         from dask.distributed import get_worker
 
@@ -255,17 +275,54 @@ def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, r
         fut = client.submit(_after, deps, run_case_task, c, str(out / tag / name), device, pure=False,
                             retries=retries)
         futures[fut] = name
-    for fut in as_completed(list(futures)):
-        name = futures[fut]
-        try:
-            summaries[name] = fut.result()
-            s = summaries[name]
-            echo(f"  {name}: done ({s['particles']} particles, {s['steps']} steps, {s['wall_s']:.0f} s, "
-                 f"peak {s['peak_force_n']:.1f} N)")
-        except Exception as exc:  # reported, never silently dropped
-            failures[name] = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-            echo(f"  {name}: FAILED after {retries} retries: {failures[name]}")
+    from bonesph.experiment.run import sigterm_as_interrupt
+
+    try:
+        with sigterm_as_interrupt():
+            for fut in as_completed(list(futures)):
+                name = futures[fut]
+                try:
+                    summaries[name] = fut.result()
+                    s = summaries[name]
+                    echo(f"  {name}: done ({s['particles']} particles, {s['steps']} steps, {s['wall_s']:.0f} s, "
+                         f"peak {s['peak_force_n']:.1f} N)")
+                except Exception as exc:  # reported, never silently dropped
+                    failures[name] = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                    echo(f"  {name}: FAILED after {retries} retries: {failures[name]}")
+    except KeyboardInterrupt:
+        # The workers run cases off their main thread and cannot catch the signal. A local
+        # cluster is stopped here, and its unfinished cases are marked (a live worker would
+        # overwrite the mark); on an external cluster they run on and say so themselves.
+        cluster = getattr(client, "cluster", None)
+        if cluster is not None:
+            client.close()
+            cluster.close()
+            marked = mark_interrupted(out / tag, [n for n in futures.values() if n not in summaries])
+            if marked:
+                echo(f"  interrupted: {', '.join(marked)} marked 'interrupted'; re-run the study to resume "
+                     "them from their last checkpoints")
+        raise
     return summaries, failures
+
+
+def mark_interrupted(cases_dir: Path, names: list[str]) -> list[str]:
+    """Set status 'interrupted' in the run.json of each named case still marked
+    'running' (the study was stopped while its workers ran them); returns those names."""
+    from bonesph.io.jsonio import write_json
+
+    marked = []
+    for name in names:
+        path = Path(cases_dir) / name / "run.json"
+        try:
+            rec = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue  # not started: nothing to mark
+        if rec.get("status") == "running":
+            rec.update(status="interrupted", note="the study was stopped while this case ran; its last "
+                       "checkpoint stands and a re-run of the study resumes it")
+            write_json(path, rec)
+            marked.append(name)
+    return marked
 
 
 def _after(dep, fn, *args):

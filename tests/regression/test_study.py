@@ -65,6 +65,48 @@ def test_study_runs_skips_done_cases_and_writes_predicted_forces(shared_data, tm
     assert (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns == stamp
 
 
+def test_stopped_study_marks_its_running_cases_interrupted(shared_data, tmp_path, client):
+    """SIGTERM to the study process: the workers cannot catch it (cases run off their main
+    thread), so the study marks each case still 'running' as 'interrupted', re-raises,
+    and a re-run of the study completes the case."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from bonesph.experiment.study import dask_client, run_study
+
+    out = tmp_path / "study"
+    rec = out / "cases" / "specimen1-flat" / "run.json"
+    data = _study(shared_data, specimens=[1])
+    data["base"]["loading"]["depth_mm"] = 1.2
+
+    def stop_when_running():
+        t_end = time.time() + 300
+        while time.time() < t_end:
+            try:
+                if json.loads(rec.read_text())["status"] == "running":
+                    break
+            except (OSError, ValueError, KeyError):
+                pass
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    own = dask_client(None, n_workers=1)  # closed after the stop: the case's worker dies with it
+    watcher = threading.Thread(target=stop_when_running, daemon=True)
+    watcher.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_study(data, out, client=own, echo=lambda s: None)
+    finally:
+        own.close()
+    watcher.join()
+    assert json.loads(rec.read_text())["status"] == "interrupted"
+    res = run_study(data, out, client=client, echo=lambda s: None)
+    assert res["cases"]["specimen1-flat"]["status"] == "complete"
+    assert json.loads(rec.read_text())["status"] == "complete"
+
+
 def test_failed_case_is_reported_not_dropped(shared_data, tmp_path, client):
     """A case that cannot run (its specimen file is not a specimen) is retried, then
     reported as failed in study_summary.json."""
