@@ -52,6 +52,18 @@ def _versions() -> dict:
             "scipy": scipy.__version__, "numba": numba.__version__}
 
 
+def model_fingerprint(model) -> str:
+    """A digest of the model's particles (initial positions, masses, materials, in their
+    order): a checkpoint's state only fits the model it was written for."""
+    import hashlib
+
+    d = hashlib.sha1(np.ascontiguousarray(model.x0, dtype=np.float64).tobytes())
+    d.update(np.ascontiguousarray(model.mass, dtype=np.float64).tobytes())
+    for b in model.materials:
+        d.update(np.ascontiguousarray(b.idx, dtype=np.int64).tobytes())
+    return d.hexdigest()
+
+
 @contextmanager
 def sigterm_as_interrupt():
     """SIGTERM raises KeyboardInterrupt inside the loop, so the run record is updated."""
@@ -274,11 +286,16 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
     post = _Post(case, exp, out)
     if resume:
         state, prog = load_checkpoint(ckpt_path)
+        if prog.get("model_fingerprint", model_fingerprint(m)) != model_fingerprint(m):
+            raise InputError(f"the checkpoint in {out} belongs to a model with other particles than this case "
+                             "gives (another specimen, case or bonesph version)",
+                             "start the run again in a new folder (or delete this one)")
         echo(f"resuming at depth {state.indenter_offset_mm - exp.start_gap_mm:.3f} mm (step {state.step})")
         post.trim(prog)
     else:
         state = initial_state(m)
         prog = _fresh_progress(case, exp.start_gap_mm)
+        prog["model_fingerprint"] = model_fingerprint(m)
     log = ForceLog(out / "force_displacement.csv", keep_rows=prog["rows"] if resume else None)
     stepper = _Stepper(m, state, device)
     status = "complete"

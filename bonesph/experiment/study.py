@@ -35,6 +35,7 @@ import json
 import os
 import tomllib
 import traceback
+import weakref
 from pathlib import Path
 from typing import Any, Callable
 
@@ -157,6 +158,9 @@ def _specimen_rows(path: str) -> dict[int, dict]:
 #: may use (the machine's cores shared among the workers).
 _THREADS_ENV = "BONESPH_WORKER_THREADS"
 
+#: Clients of the local clusters dask_client started (stopped on an interrupt).
+_OWN_CLUSTERS: "weakref.WeakSet" = weakref.WeakSet()
+
 
 def dask_client(scheduler: str | None, n_workers: int | None = None):
     """A Dask client: the given scheduler, or a local cluster of n_workers worker
@@ -172,17 +176,12 @@ def dask_client(scheduler: str | None, n_workers: int | None = None):
                              "start it (dask scheduler) or leave --scheduler out for a local cluster") from None
     cores = max(1, os.cpu_count() or 1)
     n = n_workers or cores
-    saved = os.environ.get(_THREADS_ENV)
-    os.environ[_THREADS_ENV] = str(max(1, cores // n))  # inherited by the worker processes
-    try:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
-    finally:
-        if saved is None:
-            os.environ.pop(_THREADS_ENV, None)
-        else:
-            os.environ[_THREADS_ENV] = saved
-    return Client(cluster)
+    # the nannies set the variable in every worker they start, restarts included
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40, env={_THREADS_ENV: str(max(1, cores // n))})
+    client = Client(cluster)
+    _OWN_CLUSTERS.add(client)
+    return client
 
 
 def _threads_for_worker() -> int:
@@ -291,16 +290,22 @@ def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, r
                     echo(f"  {name}: FAILED after {retries} retries: {failures[name]}")
     except KeyboardInterrupt:
         # The workers run cases off their main thread and cannot catch the signal. A local
-        # cluster is stopped here, and its unfinished cases are marked (a live worker would
-        # overwrite the mark); on an external cluster they run on and say so themselves.
-        cluster = getattr(client, "cluster", None)
-        if cluster is not None:
-            client.close()
-            cluster.close()
-            marked = mark_interrupted(out / tag, [n for n in futures.values() if n not in summaries])
-            if marked:
-                echo(f"  interrupted: {', '.join(marked)} marked 'interrupted'; re-run the study to resume "
-                     "them from their last checkpoints")
+        # cluster of dask_client's is stopped here, then its unfinished cases are marked (a
+        # live worker would overwrite the mark); on any other cluster they run on and say
+        # so themselves.
+        if client in _OWN_CLUSTERS:
+            with sigterm_as_interrupt():
+                try:
+                    cluster = client.cluster
+                    client.close()
+                    cluster.close()
+                except (Exception, KeyboardInterrupt):  # noqa: BLE001 - marking matters more
+                    pass
+                finally:
+                    marked = mark_interrupted(out / tag, [n for n in futures.values() if n not in summaries])
+                    if marked:
+                        echo(f"  interrupted: {', '.join(marked)} marked 'interrupted'; re-run the study to "
+                             "resume them from their last checkpoints")
         raise
     return summaries, failures
 

@@ -167,71 +167,94 @@ def gradient(x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, 
 
 def _forces_full(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
                  w_dp, acc, power_av, power_as, B):
-    """Full rows, one thread: B per particle, then forces_body."""
-    for i in range(x.shape[0]):
+    """Full rows: B per particle, then forces_body (compiled serial, and parallel for
+    neighbour lists whose index band is too wide for the half-pair loop)."""
+    for i in nb.prange(x.shape[0]):
         stress_term_body(i, sig, C, rho, use_correction, B)
-    for i in range(x.shape[0]):
+    for i in nb.prange(x.shape[0]):
         forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
                     power_av, power_as)
 
 
 def _forces_half(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta, as_n,
-                 w_dp, acc, power_av, power_as, B, P):
-    """Each pair once, on all cores: the particles split into P.shape[0] contiguous chunks,
-    chunk t accumulating into its own P[t] (forces_half_body). A chunk starting at lo
-    writes only rows >= lo (j > i >= lo), so only those are zeroed and summed."""
+                 w_dp, acc, power_av, power_as, B, A, nchunk):
+    """Each pair once (forces_half_body), on all cores, into one float64 accumulator A (n, 5).
+
+    The particles are split into nchunk contiguous chunks of size >= the list's index band
+    (every neighbour j of i has j - i <= band), so chunk t writes only rows of chunks t and
+    t + 1. Even chunks run in parallel, then odd ones: no two running chunks write the
+    same row. The chunks and their order depend only on n and the band, not on the thread
+    count, so the sums are the same on any number of cores.
+    """
     n = x.shape[0]
     for i in nb.prange(n):
         stress_term_body(i, sig, C, rho, use_correction, B)
-    nchunk = P.shape[0]
+        for k in range(5):
+            A[i, k] = 0.0
     size = (n + nchunk - 1) // nchunk
-    for t in nb.prange(nchunk):
-        Pt = P[t]
-        for i in range(min(t * size, n), n):
-            for k in range(5):
-                Pt[i, k] = 0.0
-        for i in range(t * size, min(t * size + size, n)):
-            forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp,
-                             Pt)
+    for colour in range(2):
+        for k in nb.prange((nchunk - colour + 1) // 2):
+            t = 2 * k + colour
+            for i in range(t * size, min(t * size + size, n)):
+                forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n,
+                                 w_dp, A)
     for i in nb.prange(n):
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        pav = 0.0
-        pas = 0.0
-        for t in range(min(i // size + 1, nchunk)):
-            a0 += P[t, i, 0]
-            a1 += P[t, i, 1]
-            a2 += P[t, i, 2]
-            pav += P[t, i, 3]
-            pas += P[t, i, 4]
-        acc[i, 0] = a0
-        acc[i, 1] = a1
-        acc[i, 2] = a2
-        power_av[i] = pav
-        power_as[i] = pas
+        acc[i, 0] = A[i, 0]
+        acc[i, 1] = A[i, 1]
+        acc[i, 2] = A[i, 2]
+        power_av[i] = A[i, 3]
+        power_as[i] = A[i, 4]
+
+
+@nb.njit(parallel=True, cache=True)
+def forward_band(start, jlist):
+    """max over the pairs of j - i (0 for none): how far past its own index a particle's
+    neighbours reach."""
+    n = start.shape[0] - 1
+    nblock = 64
+    size = (n + nblock - 1) // nblock
+    best = np.zeros(nblock, dtype=np.int64)
+    for blk in nb.prange(nblock):
+        b = 0
+        for i in range(blk * size, min(blk * size + size, n)):
+            for p in range(start[i], start[i + 1]):
+                b = max(b, jlist[p] - i)
+        best[blk] = b
+    return best.max()
+
+
+#: At most this many chunks in the half-pair force loop (each half of them runs at once).
+MAX_FORCE_CHUNKS = 64
 
 
 class _Forces:
     """Accelerations [mm/s^2] and stabilisation powers of every particle: first
-    B = sigma C / rho^2 per particle, then the pair sums. Below SERIAL_BELOW particles on
-    one thread over full rows (forces_body, the GPU's loop); above, each pair evaluated
-    once and applied to both particles, on all cores (forces_half_body): the same sums in
-    another order.
+    B = sigma C / rho^2 per particle, then the pair sums.
+
+    Below SERIAL_BELOW particles on one thread over full rows (forces_body, the GPU's
+    loop); above, each pair evaluated once and applied to both particles, on all cores
+    (forces_half_body, two-colour chunks, see _forces_half): the same sums in another
+    order. A list whose index band leaves fewer than two chunks (particles not ordered in
+    space) runs full rows in parallel.
 
     Call: forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction,
-    av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, P=None), with B
-    (n, 3, 3) and P (chunks, n, 5) float64 reusable work arrays (made when None; P's first
-    dimension, normally the thread count, sets the number of chunks).
+    av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1),
+    with B (n, 3, 3) and A (n, 5) float64 reusable work arrays (made when None) and band
+    the list's forward_band when known (a Verlet list's candidates bound it).
     """
 
     def __init__(self) -> None:
         self.serial = nb.njit(cache=True)(_forces_full)
+        self.full_parallel = nb.njit(parallel=True, cache=True)(_forces_full)
         self.parallel = nb.njit(parallel=True, cache=True)(_forces_half)
         self.__doc__ = type(self).__doc__
 
+    def chunks(self, n: int, band: int) -> int:
+        """Chunks of the half-pair loop for n particles and an index band (< 2: full rows)."""
+        return min(MAX_FORCE_CHUNKS, n // max(int(band), 1))
+
     def __call__(self, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, gw, C, use_correction, av_alpha, av_beta,
-                 as_n, w_dp, acc, power_av, power_as, B=None, P=None):
+                 as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1):
         n = x.shape[0]
         if B is None:
             B = np.empty((n, 3, 3), dtype=sig.dtype)
@@ -239,9 +262,12 @@ class _Forces:
                 w_dp, acc, power_av, power_as, B)
         if n < SERIAL_BELOW:
             return self.serial(*args)
-        if P is None or P.shape[1] != n:
-            P = np.empty((nb.get_num_threads(), n, 5))
-        return self.parallel(*args, P)
+        nchunk = self.chunks(n, forward_band(start, jlist) if band < 0 else band)
+        if nchunk < 2:
+            return self.full_parallel(*args)
+        if A is None or A.shape[0] != n:
+            A = np.empty((n, 5))
+        return self.parallel(*args, A, nchunk)
 
 
 forces = _Forces()

@@ -30,6 +30,9 @@ class NeighbourList:
     j: np.ndarray
     w: np.ndarray
     gw: np.ndarray
+    #: an upper bound of max(j - i) over the pairs (-1: not known); a Verlet list's
+    #: candidates give it (the force loop's chunks, bonesph.sph._cpu.forces)
+    band: int = -1
 
     @property
     def pair_count(self) -> int:
@@ -115,6 +118,7 @@ class VerletLists:
         self.rebuilds = 0
         self._buf = None  # pair buffers reused step to step (no fresh pages every step)
         self._rows = None  # counts and row starts, likewise
+        self.band = -1  # forward_band of the candidates: bounds that of every list made from them
 
     def update(self, x: np.ndarray) -> NeighbourList:
         """The pairs of the current positions ``x`` (valid until the next update: the
@@ -126,6 +130,7 @@ class VerletLists:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
                                                max_per_particle=400)
             self.x_ref = x.astype(np.float64)
+            self.band = int(_cpu.forward_band(self.candidates.start, self.candidates.j))
             self.rebuilds += 1
         c = self.candidates
         n = x.shape[0]
@@ -142,4 +147,4 @@ class VerletLists:
                          np.empty((cap, 3), dtype=x.dtype))
         j, w, gw = (b[:npairs] for b in self._buf)
         _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, start, j, w, gw)
-        return NeighbourList(start=start, j=j, w=w, gw=gw)
+        return NeighbourList(start=start, j=j, w=w, gw=gw, band=self.band)

@@ -20,9 +20,10 @@ def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta)
 
     with c_ij, rho_ij the pair means. Enters the momentum equation like p/rho^2.
     """
-    # min(vr, 0) instead of a branch: receding pairs give mu = 0, so Pi = 0 exactly, and
-    # the pair loop has no unpredictable branch (half the pairs approach)
-    vr = min(vx * dx + vy * dy + vz * dz, 0.0 * dx)
+    # a select instead of a branch: receding pairs give mu = 0, so Pi = 0 exactly, and the
+    # pair loop has no unpredictable branch (half the pairs approach); NaN stays NaN
+    vr = vx * dx + vy * dy + vz * dz
+    vr = 0.0 * vr if vr >= 0.0 else vr
     r2 = dx * dx + dy * dy + dz * dz
     mu = h * vr / (r2 + 0.01 * h * h)
     return (-alpha * c_mean * mu + beta * mu * mu) / rho_mean

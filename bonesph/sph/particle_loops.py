@@ -384,10 +384,10 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha
 def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, P):
     """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
     particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
-    pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P is
-    the calling thread's own accumulator (n, 5): summed over threads it equals
-    forces_body's acc, power_av, power_as up to the order of summation. Half the pair
-    evaluations of forces_body (CPU; on the GPU the full rows need no atomics)."""
+    pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P
+    (n, 5) is an accumulator no other running loop writes rows i or j of; over all i it
+    equals forces_body's acc, power_av, power_as up to the order of summation. Half the
+    pair evaluations of forces_body (CPU; on the GPU the full rows need no atomics)."""
     a0 = 0.0
     a1 = 0.0
     a2 = 0.0

@@ -251,13 +251,6 @@ def _second_order(s) -> bool:
     return bool(s.kernel_correction) and int(s.correction_order) == 2
 
 
-def _threads() -> int:
-    """Numba's thread count (the chunks of the half-pair force loop)."""
-    import numba
-
-    return int(numba.get_num_threads())
-
-
 def _buffer(st: State, name: str, shape: tuple, dtype) -> np.ndarray:
     """A work array kept in the state's cache and reused step to step (its contents are
     whatever the last step left). Fresh arrays of this size cost page faults every step:
@@ -359,9 +352,10 @@ class _Work:
                 R = st.cache["R0"] = np.zeros((n, 3, 3), dt_)
         pav = _buffer(st, "pav", (n,), dt_)
         pas = _buffer(st, "pas", (n,), dt_)
-        c = st.cache.get("c_sound")
-        if c is None or c.shape[0] != n or c.dtype != dt_:
-            c = st.cache["c_sound"] = m.c_sound.astype(dt_)
+        src, c = st.cache.get("c_sound", (None, None))
+        if src is not m.c_sound or c.dtype != dt_:
+            c = m.c_sound.astype(dt_)
+            st.cache["c_sound"] = (m.c_sound, c)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
         if _second_order(s):
             self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
@@ -370,7 +364,7 @@ class _Work:
         else:
             self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
                           s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
-                          _buffer(st, "B", (n, 3, 3), dt_), _buffer(st, "P", (_threads(), n, 5), np.float64))
+                          _buffer(st, "B", (n, 3, 3), dt_), _buffer(st, "A", (n, 5), np.float64), nl.band)
         st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt
         st.energy["artificial_stress_work"] += float(pas.sum(dtype=np.float64)) * dt
         lo = m.loading

@@ -109,6 +109,16 @@ def test_killed_run_resumes_to_the_same_force_curve(flat_run, specimen, tmp_path
         run_case(case, out, specimen=specimen, echo=lambda s: None)
     with pytest.raises(InputError, match="differs"):
         run_case(_case("cone"), out, resume=True, echo=lambda s: None)
+    # a checkpoint whose particles are not the model's (another bonesph version's order)
+    import h5py
+
+    with h5py.File(out / "checkpoint.h5", "r+") as h:
+        good = h.attrs["progress"]
+        h.attrs["progress"] = json.dumps({**json.loads(good), "model_fingerprint": "0" * 40})
+    with pytest.raises(InputError, match="other particles"):
+        run_case(case, out, resume=True, echo=lambda s: None)
+    with h5py.File(out / "checkpoint.h5", "r+") as h:
+        h.attrs["progress"] = good
     run_case(case, out, resume=True, echo=lambda s: None)
     ref = read_force_log(out_ref / "force_displacement.csv")
     got = read_force_log(out / "force_displacement.csv")

@@ -93,15 +93,18 @@ def test_momentum_is_conserved_by_the_pair_forces(order):
     assert pav.sum() >= 0  # viscosity only dissipates
 
 
-@pytest.mark.parametrize("chunks", [1, 2, 3])
-def test_half_pair_forces_equal_full_rows(chunks):
+def test_half_pair_forces_equal_full_rows():
     """The parallel force loop evaluates each pair once and applies it to both particles
-    (forces_half_body, chunk-private accumulators); the serial loop and the GPU sum full
-    rows (forces_body). The bracket of pair_force is symmetric in i, j and
-    grad_j W_ji = -grad_i W_ij exactly, so both give the same a_i = sum_j m_j t_ij and
-    powers; only the order of summation differs: agreement to 1e-12 of the largest term
-    (float64 round-off over ~50 terms), with viscosity and artificial stress on, for any
-    number of chunks; and the half form conserves momentum to round-off."""
+    (forces_half_body, two-colour chunks at least the list's index band wide); the serial
+    loop and the GPU sum full rows (forces_body). The bracket of pair_force is symmetric
+    in i, j and grad_j W_ji = -grad_i W_ij exactly, so both give the same
+    a_i = sum_j m_j t_ij and powers; only the order of summation differs: agreement to
+    1e-12 of the largest term (float64 round-off over ~50 terms), with viscosity and
+    artificial stress on, for 2 chunks up to the most the band allows, and the full-row
+    parallel fallback. The half form conserves momentum to round-off, and its sums do not
+    depend on the thread count (bitwise)."""
+    import numba
+
     from bonesph.sph import _cpu
     from bonesph.sph.backend import SERIAL_BELOW
     from bonesph.sph.neighbours import build_neighbours
@@ -115,24 +118,37 @@ def test_half_pair_forces_equal_full_rows(chunks):
     _cpu.artificial_stress(sig, rho, 0.3, R)
     C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
     _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.gw, True, 1e-3, 0.2, C, act, L)
-    out = {}
-    for kind in ("full", "half"):
+    band = int(_cpu.forward_band(nl.start, nl.j))
+    i_of = np.repeat(np.arange(n), np.diff(nl.start))
+    assert band == int((nl.j - i_of).max())
+    most = _cpu.forces.chunks(n, band)
+    assert most >= 3
+
+    def run(kind, nchunk=0):
         acc, pav, pas, B = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3, 3))
         args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.gw, C, True, 1.0, 0.5, 4, 1.0, acc,
                 pav, pas, B)
-        if kind == "full":
+        if kind == "serial":
             _cpu.forces.serial(*args)
+        elif kind == "full_parallel":
+            _cpu.forces.full_parallel(*args)
         else:
-            P = np.full((chunks, n, 5), np.nan)  # rows a chunk never writes must not be read
-            _cpu.forces(*args, P)
-        out[kind] = acc, pav, pas
-    scale = np.abs(out["full"][0]).max()
-    np.testing.assert_allclose(out["half"][0], out["full"][0], rtol=0, atol=1e-12 * scale)
-    for k in (1, 2):
-        np.testing.assert_allclose(out["half"][k], out["full"][k], rtol=0,
-                                   atol=1e-12 * np.abs(out["full"][k]).max())
-    acc = out["half"][0]
-    assert np.abs((m[:, None] * acc).sum(axis=0)).max() < 1e-12 * np.abs(m[:, None] * acc).sum()
+            _cpu.forces.parallel(*args, np.full((n, 5), np.nan), nchunk)
+        return acc, pav, pas
+
+    ref = run("serial")
+    for got in [run("full_parallel")] + [run("half", k) for k in (2, 3, most)]:
+        for k in range(3):
+            np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-12 * np.abs(ref[k]).max())
+        assert np.abs((m[:, None] * got[0]).sum(axis=0)).max() < 1e-12 * np.abs(m[:, None] * got[0]).sum()
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = run("half", most)
+    finally:
+        numba.set_num_threads(threads)
+    for a, b in zip(one, run("half", most)):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_second_order_gradient_is_exact_for_quadratic_fields():
