@@ -64,13 +64,14 @@ def test_cuda_simulator_matches_cpu(order):
 
 
 @pytest.mark.gpu
-def test_real_gpu_matches_cpu():
+@pytest.mark.parametrize("order", [1, 2])
+def test_real_gpu_matches_cpu(order):
     """The same comparison on a real CUDA device (run with -m gpu on a GPU machine)."""
     from bonesph.sph.backend import cuda_available
 
     if os.environ.get("NUMBA_ENABLE_CUDASIM") == "1" or not cuda_available():
         pytest.skip("no CUDA device")
-    r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", SCRIPT, str(order)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     worst, e, _ = r.stdout.split("WORST")[1].split()
     # on the device the pair sums run in another order: round-off grows over 12 steps
