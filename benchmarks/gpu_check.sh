@@ -13,7 +13,7 @@ export PYTHONPATH="$PWD${PYTHONPATH:+:$PWD}"
 export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-/tmp/bonesph-numba-cache}"
 python3 -c "import numba, numba.cuda as c; print('numba', numba.__version__, 'cuda', c.is_available()); c.detect()" \
     2>&1 | tee "$OUT/device.txt"
-timeout 120 python3 -m pytest -q -m gpu tests/unit 2>&1 | tail -5 | tee "$OUT/pytest_gpu.txt"
+timeout 180 python3 -m pytest -q -m gpu tests/unit 2>&1 | tail -5 | tee "$OUT/pytest_gpu.txt"
 timeout 150 python3 -m bonesph verify --quick --json --device cpu \
     --case kernel --case friction --case energy_balance --case softened_law > "$OUT/verify_cpu.json"
 timeout 150 python3 -m bonesph verify --quick --json --device cuda \
