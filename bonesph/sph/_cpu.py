@@ -244,8 +244,9 @@ class _Forces:
     """
 
     def __init__(self) -> None:
-        self.serial = nb.njit(cache=True)(_forces_full)
-        self.full_parallel = nb.njit(parallel=True, cache=True)(_forces_full)
+        full = _TwoWay(_forces_full)  # two compiled copies under distinct names (the disk cache)
+        self.serial = full.serial
+        self.full_parallel = full.parallel
         self.parallel = nb.njit(parallel=True, cache=True)(_forces_half)
         self.__doc__ = type(self).__doc__
 
