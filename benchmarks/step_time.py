@@ -30,20 +30,13 @@ def main() -> None:
     import numpy as np
 
     import bonesph
-    from bonesph.sph.materials import softened_von_mises as svm
-    from bonesph.sph.model import build_model
-    from bonesph.sph.settings import SolverSettings
-    from bonesph.sph.solver import initial_state, step
+    from bonesph.sph.solver import step
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from throughput import bone_like
+    from throughput import bench_model
 
-    x = bone_like(args.particles)
-    n = len(x)
-    model = build_model(x, spacing_mm=0.1386, materials=[("bone", svm, svm.SoftenedVonMisesParams(), np.arange(n))],
-                        settings=SolverSettings(dtype=args.dtype))
-    st = initial_state(model)
-    st.v[:] = np.random.default_rng(1).standard_normal((n, 3)) * 50.0
+    model, st = bench_model(args.particles, args.dtype)
+    n = model.n
     for _ in range(3):
         step(model, st)
     ts = []

@@ -32,11 +32,13 @@ def bone_like(n_target: int, seed: int = 0, dx: float = 0.1386) -> np.ndarray:
     return (np.argwhere(keep) + 0.5) * dx
 
 
-def measure(n_target: int, steps: int, device: str, dtype: str = "float64") -> dict:
+def bench_model(n_target: int, dtype: str = "float64"):
+    """(model, state) of the benchmark: the bone-like specimen, softened von Mises bone,
+    default settings, and a random velocity field so every loop does its full work."""
     from bonesph.sph.materials import softened_von_mises as svm
     from bonesph.sph.model import build_model
     from bonesph.sph.settings import SolverSettings
-    from bonesph.sph.solver import _neighbours, initial_state, step
+    from bonesph.sph.solver import initial_state
 
     dx = 0.1386
     x = bone_like(n_target, dx=dx)
@@ -47,6 +49,14 @@ def measure(n_target: int, steps: int, device: str, dtype: str = "float64") -> d
     st = initial_state(model)
     rng = np.random.default_rng(1)
     st.v[:] = rng.standard_normal((n, 3)) * 50.0
+    return model, st
+
+
+def measure(n_target: int, steps: int, device: str, dtype: str = "float64") -> dict:
+    from bonesph.sph.solver import _neighbours, step
+
+    model, st = bench_model(n_target, dtype)
+    n = model.n
     if device == "cuda":
         from numba import cuda
 

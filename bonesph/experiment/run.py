@@ -284,9 +284,10 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
          f"{case.loading.depth_mm:g} mm deep at {exp.speed_mm_s:.4g} mm/s ({100 * per['speed_over_bone_wave_speed']:.2g} "
          f"% of the bone's wave speed), resin mass scaling {exp.resin_mass_scaling:.3g}")
     post = _Post(case, exp, out)
+    fingerprint = model_fingerprint(m)
     if resume:
         state, prog = load_checkpoint(ckpt_path)
-        if prog.get("model_fingerprint", model_fingerprint(m)) != model_fingerprint(m):
+        if prog.get("model_fingerprint", fingerprint) != fingerprint:
             raise InputError(f"the checkpoint in {out} belongs to a model with other particles than this case "
                              "gives (another specimen, case or bonesph version)",
                              "start the run again in a new folder (or delete this one)")
@@ -295,7 +296,7 @@ def run_case(case: Case, out: str | Path, *, device: str = "cpu", resume: bool =
     else:
         state = initial_state(m)
         prog = _fresh_progress(case, exp.start_gap_mm)
-        prog["model_fingerprint"] = model_fingerprint(m)
+        prog["model_fingerprint"] = fingerprint
     log = ForceLog(out / "force_displacement.csv", keep_rows=prog["rows"] if resume else None)
     stepper = _Stepper(m, state, device)
     status = "complete"

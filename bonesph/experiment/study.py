@@ -301,11 +301,10 @@ def run_cases(client, cases: list[tuple[str, int | None, dict]], out: Path, *, r
                     cluster.close()
                 except (Exception, KeyboardInterrupt):  # noqa: BLE001 - marking matters more
                     pass
-                finally:
-                    marked = mark_interrupted(out / tag, [n for n in futures.values() if n not in summaries])
-                    if marked:
-                        echo(f"  interrupted: {', '.join(marked)} marked 'interrupted'; re-run the study to "
-                             "resume them from their last checkpoints")
+                marked = mark_interrupted(out / tag, [n for n in futures.values() if n not in summaries])
+            if marked:
+                echo(f"  interrupted: {', '.join(marked)} marked 'interrupted'; re-run the study to resume "
+                     "them from their last checkpoints")
         raise
     return summaries, failures
 

@@ -252,7 +252,6 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_
         Mt[2, 0] = t20
         Mt[2, 1] = t21
         Mt[2, 2] = t22
-    if use_correction:
         active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
         for a in range(3):
             for b in range(3):

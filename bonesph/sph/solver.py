@@ -235,6 +235,15 @@ def constraint_arrays(model: Model):
     return c
 
 
+def sound_speeds(model: Model, dtype) -> np.ndarray:
+    """The model's wave speeds in the state's dtype (converted once per model and dtype)."""
+    c = getattr(model, "_sound_cache", None)
+    if c is None or c.dtype != np.dtype(dtype):
+        c = np.ascontiguousarray(model.c_sound, dtype=dtype)
+        object.__setattr__(model, "_sound_cache", c)
+    return c
+
+
 def _neighbours(model: Model, state: State):
     """The pairs of the state's positions, from its Verlet lists (made on first use)."""
     from bonesph.sph.kernels import KERNEL_IDS
@@ -343,19 +352,12 @@ class _Work:
                                            s.correction_min_singular, C,
                                            active)
         dt_ = st.x.dtype
+        R = _buffer(st, "R", (n, 3, 3), dt_)  # the pair loops read R only when as_n > 0
         if s.artificial_stress_eps > 0:
-            R = _buffer(st, "R", (n, 3, 3), dt_)  # every entry written
-            self.k.artificial_stress(st.sig, st.rho, s.artificial_stress_eps, R)
-        else:
-            R = st.cache.get("R0")  # read only when artificial stress is on: zeros, made once
-            if R is None or R.shape[0] != n or R.dtype != dt_:
-                R = st.cache["R0"] = np.zeros((n, 3, 3), dt_)
+            self.k.artificial_stress(st.sig, st.rho, s.artificial_stress_eps, R)  # every entry written
         pav = _buffer(st, "pav", (n,), dt_)
         pas = _buffer(st, "pas", (n,), dt_)
-        src, c = st.cache.get("c_sound", (None, None))
-        if src is not m.c_sound or c.dtype != dt_:
-            c = m.c_sound.astype(dt_)
-            st.cache["c_sound"] = (m.c_sound, c)
+        c = sound_speeds(m, dt_)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
         if _second_order(s):
             self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.gw, C,
