@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "pinv3", "correction_inverse",
+__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "pinv3", "regularised_inverse",
+           "correction_inverse",
            "artificial_stress_tensor", "moment_rows9"]
 
 
@@ -162,14 +163,143 @@ def pinv3(A, rel_tol, out, S, Q, s_min=0.0):
     return rank
 
 
+def _clamped_recip(l, s2):
+    """g(l) = 1 / max(l, s2): the regularised reciprocal of an eigenvalue of A^T A."""
+    return 1.0 / max(l, s2)
+
+
+def _clamped_recip_dd(a, b, s2):
+    """First divided difference g[a, b] = (g(a) - g(b)) / (a - b) of g(l) = 1/max(l, s2),
+    a <= b, in forms without cancellation: -1/(a b) where both are >= s2, 0 where both are
+    <= s2, and -(b - s2) / (s2 b (b - a)) across the kink (there b - a >= b - s2 > 0)."""
+    if a >= s2:
+        return -1.0 / (a * b)
+    if b <= s2:
+        return 0.0 * a
+    return -(b - s2) / (s2 * b * (b - a))
+
+
+def regularised_inverse(A, s2, out, S):
+    """out = g(A^T A) A^T with g(l) = 1 / max(l, s2): the regularised pseudo-inverse of a
+    3x3 matrix (pinv3 with s_min = sqrt(s2)) without an eigenvector iteration.
+
+    S = A^T A. Its eigenvalue farthest from the other two, lam, comes from the
+    trigonometric solution of the characteristic cubic (Smith 1961; accurate for that
+    one root, whose derivative with respect to the angle vanishes where the other two
+    meet), its unit eigenvector u from the largest cross product of two rows of
+    S - lam I. The other two are m -+ d with m = (tr S - lam) / 2 and
+    d^2 = ||Y||_F^2 / 2, Y = S - m I - (lam - m) u u^T (S restricted to the plane
+    normal to u, minus its mean): sums of squares of small entries, so close eigenvalues
+    keep their absolute accuracy (from the cubic's invariants alone they lose half the
+    digits). Then, with mu1 = m - d, mu2 = m + d,
+
+        g(S) = g(mu1) I + (g(lam) - g(mu1)) u u^T + g[mu1, mu2] (Y + d (I - u u^T)),
+
+    which maps u to g(lam) u and the plane's eigenvectors to g(mu1), g(mu2); g[a, b] is
+    the divided difference (_clamped_recip_dd). ``S`` is scratch. Equal to pinv3 to
+    round-off (tests/unit/test_sph_core.py) in about a quarter of its time.
+    """
+    for a in range(3):
+        for b in range(a, 3):
+            acc = 0.0 * A[0, 0]
+            for k in range(3):
+                acc += A[k, a] * A[k, b]
+            S[a, b] = acc
+            S[b, a] = acc
+    q = (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0
+    b0 = S[0, 0] - q
+    b1 = S[1, 1] - q
+    b2 = S[2, 2] - q
+    p2 = b0 * b0 + b1 * b1 + b2 * b2 + 2.0 * (S[0, 1] * S[0, 1] + S[0, 2] * S[0, 2] + S[1, 2] * S[1, 2])
+    if p2 <= 1e-30 * q * q:
+        # S = q I to round-off
+        gq = _clamped_recip(q, s2)
+        for a in range(3):
+            for b in range(3):
+                out[a, b] = gq * A[b, a]
+        return
+    pp = math.sqrt(p2 / 6.0)
+    det = (b0 * (b1 * b2 - S[1, 2] * S[1, 2]) - S[0, 1] * (S[0, 1] * b2 - S[1, 2] * S[0, 2])
+           + S[0, 2] * (S[0, 1] * S[1, 2] - b1 * S[0, 2]))
+    r = min(max(0.5 * det / (pp * pp * pp), -1.0), 1.0)
+    phi = math.acos(r) / 3.0
+    if r >= 0.0:
+        lam = q + 2.0 * pp * math.cos(phi)  # the largest: the two smaller ones are the pair
+    else:
+        lam = q + 2.0 * pp * math.cos(phi + 2.0943951023931957)  # the smallest (+ 2 pi / 3)
+    # u: the largest of the three cross products of rows of S - lam I
+    best = -1.0
+    u0 = u1 = u2 = 0.0 * q
+    for k in range(3):
+        ia = 0 if k < 2 else 1
+        ib = 1 if k == 0 else 2
+        x0 = S[ia, 0] - lam if ia == 0 else S[ia, 0]
+        x1 = S[ia, 1] - lam if ia == 1 else S[ia, 1]
+        x2 = S[ia, 2]
+        y0 = S[ib, 0]
+        y1 = S[ib, 1] - lam if ib == 1 else S[ib, 1]
+        y2 = S[ib, 2] - lam if ib == 2 else S[ib, 2]
+        c0 = x1 * y2 - x2 * y1
+        c1 = x2 * y0 - x0 * y2
+        c2 = x0 * y1 - x1 * y0
+        nc = c0 * c0 + c1 * c1 + c2 * c2
+        if nc > best:
+            best = nc
+            u0 = c0
+            u1 = c1
+            u2 = c2
+    inv_n = 1.0 / math.sqrt(best)
+    u0 *= inv_n
+    u1 *= inv_n
+    u2 *= inv_n
+    m = 0.5 * (3.0 * q - lam)
+    # Y = S - m I - (lam - m) u u^T into out (symmetric, both triangles), and ||Y||_F^2
+    e = lam - m
+    ysq = 0.0 * q
+    for a in range(3):
+        ua = u0 if a == 0 else (u1 if a == 1 else u2)
+        for b in range(a, 3):
+            ub = u0 if b == 0 else (u1 if b == 1 else u2)
+            y = S[a, b] - e * ua * ub
+            if a == b:
+                y -= m
+                ysq += y * y
+            else:
+                ysq += 2.0 * y * y
+            out[a, b] = y
+            out[b, a] = y
+    d = math.sqrt(0.5 * ysq)
+    mu1 = m - d
+    g_mu1 = _clamped_recip(mu1, s2)
+    g_u = _clamped_recip(lam, s2) - g_mu1
+    g12 = _clamped_recip_dd(mu1, m + d, s2)
+    # G into S (S is not needed any more)
+    for a in range(3):
+        ua = u0 if a == 0 else (u1 if a == 1 else u2)
+        for b in range(a, 3):
+            ub = u0 if b == 0 else (u1 if b == 1 else u2)
+            gab = (g_u - g12 * d) * ua * ub + g12 * out[a, b]
+            if a == b:
+                gab += g_mu1 + g12 * d
+            S[a, b] = gab
+            S[b, a] = gab
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = S[a, 0] * A[b, 0] + S[a, 1] * A[b, 1] + S[a, 2] * A[b, 2]
+
 def correction_inverse(A, det_min, s_min, out, S, Q):
     """C = A^-1 when |det A| > det_min and ||A^-1||_inf <= 1 / s_min, else the
-    regularised pseudo-inverse (pinv3 with s_min): rank-deficient neighbourhoods (a strut
+    regularised pseudo-inverse V diag(sigma / max(sigma, s_min)^2) U^T of A = U diag(sigma)
+    V^T (regularised_inverse; pinv3 without s_min): rank-deficient neighbourhoods (a strut
     one particle thick) keep their spanned directions corrected, and nearly singular ones
     get a correction bounded by 1 / s_min instead of one that amplifies the gradient (and
-    the particle's effective stiffness) without bound. ||A^-1||_2 <= ||A^-1||_inf, so the
-    full inverse is only kept where every singular value is >= s_min, where the
-    regularised inverse equals it. Returns 1.0 when the full inverse was used, else 0.0."""
+    the particle's effective stiffness) without bound.
+
+    The row-sum norm is a cheap proxy for the smallest singular value: ||A^-1||_2 lies
+    within [1/sqrt(3), sqrt(3)] ||A^-1||_inf, so the full inverse is kept for every sigma_min
+    >= sqrt(3) s_min and replaced for every sigma_min < s_min / sqrt(3); between the two it
+    depends on the orientation. (Where it is kept, ||C||_2 <= sqrt(3) / s_min.) Returns 1.0
+    when the full inverse was used, else 0.0."""
     full = inv3_or_identity(A, det_min, out)
     if full != 0.0 and s_min > 0.0:
         norm = 0.0 * A[0, 0]
@@ -180,9 +310,11 @@ def correction_inverse(A, det_min, s_min, out, S, Q):
         if norm * s_min > 1.0:
             full = 0.0
     if full == 0.0:
-        # regularised: nothing to drop but exact zeros; plain pseudo-inverse: drop the
-        # directions below 1e-3 of the largest eigenvalue
-        pinv3(A, 1e-14 if s_min > 0.0 else 1e-3, out, S, Q, s_min)
+        if s_min > 0.0:
+            regularised_inverse(A, s_min * s_min, out, S)
+        else:
+            # plain pseudo-inverse: drop the directions below 1e-3 of the largest eigenvalue
+            pinv3(A, 1e-3, out, S, Q)
     return full
 
 

@@ -743,8 +743,9 @@ def family():
 
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr, k.kernel_pair,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
-            pp.correction_inverse, pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body,
-            fill_candidates_body, correction_body, velocity_gradient_body, gradient_body, stress_term_body,
+            pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse, pp.correction_inverse,
+            pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body,
+            correction_body, velocity_gradient_body, gradient_body, stress_term_body,
             pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis, pair_basis,
             gradient2_body, pair_vectors2_body,
             stress_term2_body, forces2_body, artificial_stress_body, xsph_body, split_body, stress_power_body,

@@ -224,6 +224,35 @@ def test_regularised_correction_inverse_matches_svd():
         assert np.linalg.norm(out, 2) <= 1 / s_min + 1e-9
 
 
+def test_regularised_inverse_equals_jacobi_pinv():
+    """regularised_inverse (closed-form eigenvalues, no iteration) against the SVD
+    formula V diag(sigma / max(sigma, s_min)^2) U^T and against pinv3 (Jacobi), on random
+    matrices and on the hard ones: rank 1 and 2 (struts), S ~ I, and singular values
+    clustered within 1e-9 and 1e-7 of s_min, across the kink of g(l) = 1/max(l, s_min^2).
+    Tolerance 1e-12 relative: both are backward stable, so the error is a small multiple
+    of eps ||S|| / s_min^2 (= 25 eps here, S ~ 1)."""
+    from bonesph.sph import pair_physics as pp
+    from bonesph.sph.backend import compile_family
+
+    f = compile_family([pp.sym_eig3, pp.pinv3, pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse])
+    rng = np.random.default_rng(0)
+    s_min = 0.2
+    out, out_j, S, Q = (np.empty((3, 3)) for _ in range(4))
+    for k in range(600):
+        U, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        V, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        sig = [rng.uniform(0, 1.2, 3), np.array([1.0, 0, 0]), np.array([1.0, 1, 0]),
+               s_min * (1 + 1e-9 * rng.standard_normal(3)), 1 + 1e-12 * rng.standard_normal(3),
+               np.r_[rng.uniform(0.5, 1), s_min * (1 + 1e-7 * rng.standard_normal(2))], np.zeros(3)][k % 7]
+        A = U @ np.diag(sig) @ V.T
+        ref = V @ np.diag(sig / np.maximum(sig, s_min) ** 2) @ U.T
+        f.regularised_inverse(A, s_min * s_min, out, S)
+        f.pinv3(A.copy(), 1e-14, out_j, S, Q, s_min)
+        scale = max(np.abs(ref).max(), 1e-300)
+        assert np.abs(out - ref).max() <= 1e-12 * scale + 1e-300, (k, sig)
+        assert np.abs(out - out_j).max() <= 1e-12 * scale + 1e-300, (k, sig)
+
+
 def test_settings_validation_and_unstable_step():
     from bonesph.sph.materials import elastic
     from bonesph.sph.settings import SolverSettings
