@@ -31,8 +31,9 @@ class SolverSettings:
         correction_det_min: the singularity threshold of the correction matrix (which
             is the identity in a full neighbourhood).
         correction_min_singular: s_min, the smallest singular value of the moment matrix
-            M_i that is inverted exactly; smaller ones are regularised so that
-            ||C_i|| <= 1 / s_min (pair_physics.correction_inverse). Without it, nearly
+            M_i that is inverted exactly; smaller ones are regularised to
+            sigma / s_min^2 (pair_physics.correction_inverse; its row-sum-norm test
+            bounds ||C_i||_2 by sqrt(3) / s_min). Without it, nearly
             singular neighbourhoods (struts of pooled bone: ||C|| up to ~300 measured on a
             synthetic specimen, 15 % of the bone particles with a singular value below
             0.1) amplify the gradient and the particle's effective stiffness until the

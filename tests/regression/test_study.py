@@ -135,7 +135,9 @@ def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
     measured = tmp_path / "measured.csv"
     write_forces(measured, [(int(s), t, float(d), float(f)) for s, t, d, f in
                             zip(m.specimen, m.tip, m.displacement_mm, m.force_n) if d <= 1.0])
-    res = calibrate(_study(shared_data, measured=str(measured)), measured, tmp_path / "cal",
+    study = _study(shared_data, measured=str(measured))
+    study["base"]["loading"]["depth_mm"] = 1.5  # the points kept need no more (half the run time)
+    res = calibrate(study, measured, tmp_path / "cal",
                     fit=["E", "f_y", "f_r"], max_iterations=0, client=client, echo=lambda s: None)
     assert res["trials"] == 1
     p = res["parameters"]
@@ -152,6 +154,7 @@ def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
     from bonesph.experiment.study import run_study
 
     data = _study(shared_data, measured=str(measured))
+    data["base"]["loading"]["depth_mm"] = 1.5
     data["base"]["materials"] = {"file": str(tmp_path / "cal" / "fitted_material.toml")}
     run_study(data, tmp_path / "check", client=client, echo=lambda s: None)
     pred = read_forces(tmp_path / "check" / "predicted_forces.csv")
