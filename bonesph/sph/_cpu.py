@@ -125,7 +125,8 @@ def count_from_candidates(x, cstart, cj, radius, counts):
 
 @_TwoWay
 def fill_from_candidates(x, cstart, cj, radius, h, kernel, start, jlist, w, gw):
-    """The current pairs with W and grad W, from the candidates."""
+    """The current pairs with W and grad W, from the candidates (jlist, w, gw with one
+    spare slot past the rows: fill_candidates_body)."""
     r2max = radius * radius
     for i in nb.prange(x.shape[0]):
         fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw)

@@ -141,10 +141,11 @@ class VerletLists:
         _cpu.count_from_candidates(x, c.start, c.j, radius, counts)
         np.cumsum(counts, out=start[1:])
         npairs = int(start[-1])
-        if self._buf is None or self._buf[0].shape[0] < npairs or self._buf[1].dtype != x.dtype:
+        if self._buf is None or self._buf[0].shape[0] < npairs + 1 or self._buf[1].dtype != x.dtype:
             cap = int(npairs * 1.2) + 16
             self._buf = (np.empty(cap, dtype=np.int32), np.empty(cap, dtype=x.dtype),
                          np.empty((cap, 3), dtype=x.dtype))
-        j, w, gw = (b[:npairs] for b in self._buf)
+        # one spare slot past the rows (fill_candidates_body writes the overflow there)
+        j, w, gw = (b[:npairs + 1] for b in self._buf)
         _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, start, j, w, gw)
-        return NeighbourList(start=start, j=j, w=w, gw=gw, band=self.band)
+        return NeighbourList(start=start, j=j[:npairs], w=w[:npairs], gw=gw[:npairs], band=self.band)

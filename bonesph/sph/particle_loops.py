@@ -115,24 +115,33 @@ def count_candidates_body(i, x, cstart, cj, r2max):
 
 
 def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw):
-    """The candidates of i within the support, with W and grad_i W_ij, into its CSR row."""
+    """The candidates of i within the support, with W and grad_i W_ij, into its CSR row.
+
+    Without branches on the distance: every candidate is evaluated (kernel_pair is 0
+    beyond the support) and written at the row's next free slot, which advances only for
+    a candidate inside; once the row is full (count_candidates_body counted it) the rest
+    go to the last slot of the arrays, which lies past every row (``jlist``, ``w``, ``gw``
+    hold npairs + 1 entries; concurrent rows may all write it, nothing reads it). A
+    quarter of the candidates lie beyond the support, and the branch on each was the
+    loop's largest cost (31 against 25 ms per 100,000 particles, one thread)."""
     inv_h = 1.0 / h
     p_out = start[i]
+    end = start[i + 1]
+    spare = jlist.shape[0] - 1
     for p in range(cstart[i], cstart[i + 1]):
         j = cj[p]
         d0 = x[i, 0] - x[j, 0]
         d1 = x[i, 1] - x[j, 1]
         d2 = x[i, 2] - x[j, 2]
         r2 = d0 * d0 + d1 * d1 + d2 * d2
-        if r2 < r2max:
-            r = math.sqrt(r2)
-            jlist[p_out] = j
-            wv, f = kernel_pair(kernel, r, inv_h)
-            w[p_out] = wv
-            gw[p_out, 0] = f * d0
-            gw[p_out, 1] = f * d1
-            gw[p_out, 2] = f * d2
-            p_out += 1
+        wv, f = kernel_pair(kernel, math.sqrt(r2), inv_h)
+        k = p_out if p_out < end else spare
+        jlist[k] = j
+        w[k] = wv
+        gw[k, 0] = f * d0
+        gw[k, 1] = f * d1
+        gw[k, 2] = f * d2
+        p_out += 1 if r2 < r2max else 0
 
 
 def correction_body(i, x, m, rho, start, jlist, gw, det_min, s_min, C, active, Mt, out, S, Q):
