@@ -25,7 +25,8 @@ from bonesph.sph.pair_physics import artificial_stress_tensor, correction_invers
 
 __all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body",
            "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
-           "forces_half_body", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis", "gradient2_body",
+           "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis",
+           "gradient2_body",
            "pair_vectors2_body",
            "stress_term2_body", "forces2_body", "artificial_stress_body", "xsph_body", "split_body",
            "stress_power_body", "kick_body", "drift_body", "catch_body", "contact_body", "family"]
@@ -298,6 +299,13 @@ def stress_term_body(i, sig, C, rho, use_correction, B):
                 B[i, a, b] = sig[i, a, b] * ri2
 
 
+def own_stress_term(i, B):
+    """B_i as a 9-tuple (row by row), read once per neighbour row: inside the pair loop the
+    compiler cannot keep B[i] in registers (the loop's stores into the accumulator might
+    alias it), so pair_force takes it as values."""
+    return (B[i, 0, 0], B[i, 0, 1], B[i, 0, 2], B[i, 1, 0], B[i, 1, 1], B[i, 1, 2], B[i, 2, 0], B[i, 2, 1], B[i, 2, 2])
+
+
 def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av_beta, as_n, w_dp):
     """The stabilisation terms of pair (i, j) in the momentum sum of i: (s0, s1, s2) to add
     to the bracket [...] . grad_i W_ij (-Pi_ij grad W + f^n (R_i + R_j) grad W), and the
@@ -339,7 +347,7 @@ def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av
     return s0, s1, s2, pav, pas
 
 
-def pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n, w_dp):
+def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n, w_dp):
     """The momentum term of pair (i, j): t = [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] .
     grad_i W_ij with B = sigma C / rho^2 (stress_term_body), so that i gets m_j t and j
     gets -m_i t (every factor in the bracket is symmetric in i, j and grad_j W_ji =
@@ -348,9 +356,9 @@ def pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta
     g0 = gw[p, 0]
     g1 = gw[p, 1]
     g2 = gw[p, 2]
-    t0 = (B[i, 0, 0] + B[j, 0, 0]) * g0 + (B[i, 0, 1] + B[j, 0, 1]) * g1 + (B[i, 0, 2] + B[j, 0, 2]) * g2
-    t1 = (B[i, 1, 0] + B[j, 1, 0]) * g0 + (B[i, 1, 1] + B[j, 1, 1]) * g1 + (B[i, 1, 2] + B[j, 1, 2]) * g2
-    t2 = (B[i, 2, 0] + B[j, 2, 0]) * g0 + (B[i, 2, 1] + B[j, 2, 1]) * g1 + (B[i, 2, 2] + B[j, 2, 2]) * g2
+    t0 = (bi[0] + B[j, 0, 0]) * g0 + (bi[1] + B[j, 0, 1]) * g1 + (bi[2] + B[j, 0, 2]) * g2
+    t1 = (bi[3] + B[j, 1, 0]) * g0 + (bi[4] + B[j, 1, 1]) * g1 + (bi[5] + B[j, 1, 2]) * g2
+    t2 = (bi[6] + B[j, 2, 0]) * g0 + (bi[7] + B[j, 2, 1]) * g1 + (bi[8] + B[j, 2, 2]) * g2
     dav = 0.0 * t0
     das = 0.0 * t0
     if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
@@ -373,10 +381,11 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha
     a2 = 0.0 * x[i, 0]
     pav = 0.0 * x[i, 0]
     pas = 0.0 * x[i, 0]
+    bi = own_stress_term(i, B)
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        t0, t1, t2, dav, das = pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n,
-                                          w_dp)
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta,
+                                          as_n, w_dp)
         a0 += m[j] * t0
         a1 += m[j] * t1
         a2 += m[j] * t2
@@ -402,12 +411,13 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_
     pav = 0.0
     pas = 0.0
     mi = m[i]
+    bi = own_stress_term(i, B)
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         if j < i:
             continue
-        t0, t1, t2, dav, das = pair_force(i, j, p, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n,
-                                          w_dp)
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta,
+                                          as_n, w_dp)
         mj = m[j]
         a0 += mj * t0
         a1 += mj * t1
@@ -755,7 +765,8 @@ def family():
             pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse, pp.correction_inverse,
             pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body,
             correction_body, velocity_gradient_body, gradient_body, stress_term_body,
-            pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis, pair_basis,
+            own_stress_term, pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis,
+            pair_basis,
             gradient2_body, pair_vectors2_body,
             stress_term2_body, forces2_body, artificial_stress_body, xsph_body, split_body, stress_power_body,
             kick_body, drift_body, catch_body, ("revolved_sdf_point", ind._revolved_sdf_point_src),
