@@ -129,11 +129,15 @@ def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw
     p_out = start[i]
     end = start[i + 1]
     spare = jlist.shape[0] - 1
+    # x_i in locals: the row's stores might alias x, so x[i] would be reloaded per candidate
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
     for p in range(cstart[i], cstart[i + 1]):
         j = cj[p]
-        d0 = x[i, 0] - x[j, 0]
-        d1 = x[i, 1] - x[j, 1]
-        d2 = x[i, 2] - x[j, 2]
+        d0 = xi0 - x[j, 0]
+        d1 = xi1 - x[j, 1]
+        d2 = xi2 - x[j, 2]
         r2 = d0 * d0 + d1 * d1 + d2 * d2
         wv, f = kernel_pair(kernel, math.sqrt(r2), inv_h)
         k = p_out if p_out < end else spare
