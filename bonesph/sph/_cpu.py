@@ -75,6 +75,22 @@ def max_sq_displacement(x, x_ref):
     return worst
 
 
+
+@nb.njit(cache=True)
+def max_sq_speed(v):
+    """max_i |v_i|^2 [mm^2/s^2] in float64 (the stable step's largest speed), without the
+    (n, 3) temporaries of the NumPy form. NaN if any speed is NaN, as np.max gives."""
+    worst = 0.0
+    for i in range(v.shape[0]):
+        a = np.float64(v[i, 0])
+        b = np.float64(v[i, 1])
+        c = np.float64(v[i, 2])
+        s = a * a + b * b + c * c
+        if s != s:
+            return s
+        worst = max(worst, s)
+    return worst
+
 @nb.njit(cache=True)
 def cell_sort(x, lo, cell_size, ncell):
     """Counting sort of particles by cell: (order, cell_start)."""

@@ -76,7 +76,9 @@ def stable_time_step(model: Model, state: State) -> float:
     The penalty spring k on the lightest particle m has period 2 pi sqrt(m/k); the
     step is kept below 0.3 sqrt(m/k) (a tenth of a period at cfl = 0.3).
     """
-    vmax = float(np.sqrt((state.v.astype(np.float64) ** 2).sum(axis=1).max())) if model.n else 0.0
+    from bonesph.sph import _cpu
+
+    vmax = math.sqrt(_cpu.max_sq_speed(state.v)) if model.n else 0.0
     return stable_step_for(model, vmax)
 
 
@@ -84,10 +86,16 @@ def stable_step_for(model: Model, vmax: float) -> float:
     """The stable step of :func:`stable_time_step` for a largest particle speed vmax
     [mm/s] (shared by the CPU and GPU paths)."""
     s = model.settings
-    dt = s.cfl * model.h / (float(model.c_sound.max()) + vmax)
+    ext = getattr(model, "_extremes_cache", None)
+    if ext is None:
+        # the model is frozen: its largest wave speed and smallest mass, once
+        ext = (float(model.c_sound.max()), float(model.mass.min()))
+        object.__setattr__(model, "_extremes_cache", ext)
+    c_max, m_min = ext
+    dt = s.cfl * model.h / (c_max + vmax)
     k = model.loading.contact_stiffness_n_per_mm
     if model.loading.indenter is not None and k > 0:
-        dt = min(dt, s.cfl * math.sqrt(float(model.mass.min()) / k))
+        dt = min(dt, s.cfl * math.sqrt(m_min / k))
     return dt
 
 
