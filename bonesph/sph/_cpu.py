@@ -75,7 +75,6 @@ def max_sq_displacement(x, x_ref):
     return worst
 
 
-
 @nb.njit(cache=True)
 def max_sq_speed(v):
     """max_i |v_i|^2 [mm^2/s^2] in float64 (the stable step's largest speed), without the
@@ -90,6 +89,7 @@ def max_sq_speed(v):
             return s
         worst = max(worst, s)
     return worst
+
 
 @nb.njit(cache=True)
 def cell_sort(x, lo, cell_size, ncell):

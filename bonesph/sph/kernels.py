@@ -105,9 +105,9 @@ def kernel_pair(kind, r, inv_h):
 
     Without branches: both pieces are evaluated and one is selected, and beyond the
     support the clamped factor max(2 - q, 0) (cubic) or max(1 - q/2, 0) (Wendland) makes
-    both values exactly 0. Bitwise the values of the branched form; a pair loop over
-    Verlet candidates, a quarter of which lie beyond the support, pays no mispredicted
-    branches for it.
+    both values exactly 0 (the gradient factor as -0.0). Inside the support, bitwise the
+    values of the branched form; a pair loop over Verlet candidates, a quarter of which
+    lie beyond the support, pays no mispredicted branches for it.
     """
     q = r * inv_h
     h3 = inv_h * inv_h * inv_h
