@@ -22,8 +22,8 @@ the Voigt terms map as ours (11, 22, 33, 23, 13, 12) = published (33, 22, 11, 12
 The voxel size of the cubes does not enter: the stiffness is normalised by the tissue
 modulus and linear elasticity has no length scale. 1 mm is passed as a nominal size.
 
-    python benchmarks/femur_cubes.py                       # all cubes, three settings
-    python benchmarks/femur_cubes.py --every 4 --settings regularised
+    python benchmarks/femur_cubes.py                       # all cubes, four settings
+    python benchmarks/femur_cubes.py --every 4 --settings second_order
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ SETTINGS = {
     "regularised": (True, 0.2, 1),   # the solver's default
     "exact": (True, 0.0, 1),         # full inverse wherever det(M) > 1e-3
     "none": (False, 0.2, 1),         # no correction
-    "second_order": (True, 0.2, 2),  # quadratic fields exact (first order where it cannot fit)
+    "second_order": (True, 0.2, 2),  # quadratic fields exact (first order where it cannot fit): the default of bonesph stiffness
 }
 TERMS = ["C11", "C22", "C33", "C44", "C55", "C66"]
 
@@ -200,7 +200,7 @@ def plot(rows: list[dict], pub: dict, settings: list[str], path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--settings", default="regularised,exact,none")
+    ap.add_argument("--settings", default="second_order,regularised,exact,none")
     ap.add_argument("--every", type=int, default=1, help="use every K-th cube")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--pool", type=int, default=2)

@@ -244,9 +244,10 @@ def stiffness_cmd(
                                "0.5 % of converged, from above; 1e-4: 0.05 %, twice the time)."),
     min_singular: float = typer.Option(0.2, "--min-singular", help="Correction regularisation s_min (the "
                                        "solver's default 0.2; 0 = exact inverses)."),
-    correction_order: int = typer.Option(1, "--correction-order", help="Kernel correction order: 1 (linear "
-                                         "fields exact, the solver's default) or 2 (quadratic fields exact: "
-                                         "stiffer in bending, softer in axial loading; docs/stiffness.md)."),
+    correction_order: int = typer.Option(2, "--correction-order", help="Kernel correction order: 2 (quadratic "
+                                         "fields exact, right in bending, the default here: nearest the published "
+                                         "micro-FE on 127 femoral cubes) or 1 (linear fields exact, the "
+                                         "indentation solver's default; docs/stiffness.md)."),
     voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
                                                "(overrides the header; required when the file has none)."),
     variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),

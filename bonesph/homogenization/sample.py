@@ -34,11 +34,15 @@ DEFAULT_FILL = {"partial": 0.4, "study": 0.5}
 
 def stiffness_of_volume(volume: Volume, seg: Segmentation, *, pool: int = 2, pooling: str = "partial",
                         fill_fraction: float | None = None, bc: str = "kubc", nu: float = 0.3,
-                        kernel_correction: bool = True, min_singular: float = 0.2, correction_order: int = 1,
+                        kernel_correction: bool = True, min_singular: float = 0.2, correction_order: int = 2,
                         rtol: float = 1e-3,
                         progress: Callable[[int, int], None] | None = None,
                         log: Callable[[str], None] | None = None) -> tuple[StiffnessResult, dict]:
     """Apparent stiffness of a segmented scan (normalised by the tissue modulus).
+
+    The kernel correction is second order by default (``correction_order``; the
+    indentation solver's default is first order): on the 127 femoral cubes it is the
+    setting nearest the published micro-FE (docs/stiffness.md).
 
     Returns:
         (result, provenance) with the voxel BV/TV, segmentation, pooling and voxel size.

@@ -133,7 +133,9 @@ def test_synthetic_bad_targets_exit_2(tmp_path):
 def test_stiffness_json_on_plates(scan, tmp_path):
     """Plates normal to x, 3 of every 8 voxels (phi = 3/8), mixed conditions: in-plane
     uniaxial stress gives E_y = E_z = phi E_t for the continuum, an upper bound for the
-    SPH minimiser (test_homogenization: 0.969 on a prism); no load path along x: E_x = 0."""
+    SPH minimiser (the affine field is exact for either correction order); no load path
+    along x: E_x = 0. Measured with the default second-order correction 0.960 phi E_t
+    (first order 0.989; test_homogenization: 0.969 on a first-order prism)."""
     out = tmp_path / "stiff"
     r = bonesph("stiffness", scan, "--window", 75, 255, "--pool", 1, "--pooling", "study", "--bc", "mixed",
                 "--rtol", 1e-6, "--json", "--out", out)
