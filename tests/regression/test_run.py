@@ -139,7 +139,7 @@ def test_forces_scale_exactly_with_the_material_stress_scale(specimen, tmp_path)
 
     forces = []
     for s in (1.0, 4.0):
-        c = _case("flat", specimen={"jacket": "wall"}, depth_mm=0.5)
+        c = _case("flat", specimen={"jacket": "wall"}, depth_mm=0.25)
         c = c.model_copy(update={"materials": c.materials.model_copy(update={"bone": c.materials.bone.model_copy(
             update={"youngs_modulus_mpa": 300.0 * s, "yield_stress_mpa": 5.0 * s, "residual_stress_mpa": 1.0 * s})})})
         run_case(c, tmp_path / f"s{s:g}", specimen=specimen, echo=lambda m: None)
