@@ -174,9 +174,14 @@ class _Reporter:
             self.task = self.bar.add_task(self.name, total=self.total, depth=0.0, force=0.0, rate=0.0)
         return self
 
-    def update(self, travel: float, depth: float, force: float, rate: float, eta_s: float) -> None:
+    def update(self, travel: float, depth: float, force: float, rate: float, eta_s: float,
+               total: float | None = None) -> None:
+        """``travel`` of ``total`` [mm] done (total: the travel at which the run ends, once
+        known; the re-zeroing point moves it), ``depth`` as the run counts it."""
+        if total is not None:
+            self.total = total
         if self.bar is not None:
-            self.bar.update(self.task, completed=travel, depth=depth, force=force, rate=rate)
+            self.bar.update(self.task, total=self.total, completed=travel, depth=depth, force=force, rate=rate)
             return
         if not self.enabled:
             return
@@ -384,8 +389,14 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
             now = time.perf_counter()
             rate = steps_seg / max(now - t_seg, 1e-9)
             per_step = max(st.dt * max(st.indenter_speed, 1e-300), 1e-300)
-            eta = (travel - st.indenter_offset_mm) / per_step / max(rate, 1e-9)
-            rep.update(st.indenter_offset_mm, st.indenter_offset_mm - gap, st.indenter_force_n, rate, eta)
+            # where the run ends: the travel from contact, or, once the force has reached the
+            # re-zeroing threshold, the depth counted from there (the study's curve)
+            end, shown = travel, d
+            if lo.depth_from == "zero_force" and prog["zeroed"]:
+                end = min(gap + prog["zero_d"] + lo.depth_mm, exp.max_travel_mm)
+                shown = d - prog["zero_d"]
+            eta = max(end - st.indenter_offset_mm, 0.0) / per_step / max(rate, 1e-9)
+            rep.update(st.indenter_offset_mm, shown, st.indenter_force_n, rate, eta, total=end)
             if now - t_seg > 30:
                 t_seg, steps_seg = now, 0
 
@@ -400,6 +411,9 @@ def _kinetic_check(prog: dict, st, e: dict, lo, echo, d: float) -> None:
         if st.indenter_force_n >= lo.zero_force_n and e["internal"] > 0:
             prog["zeroed"] = True
             prog["zero_d"] = d
+            if lo.depth_from == "zero_force":
+                echo(f"re-zeroed: the force reached {lo.zero_force_n:g} N at {d:.3f} mm past contact; the depth "
+                     f"is counted from here ({lo.depth_mm:g} mm to go)")
         else:
             return
     ratio = e["kinetic"] / e["internal"] if e["internal"] > 0 else math.inf
