@@ -335,18 +335,14 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
 
     st = stepper.state
     o, lo = case.output, case.loading
-    gap, travel = exp.start_gap_mm, exp.travel_mm
+    gap = exp.start_gap_mm
     t_seg = time.perf_counter()
     steps_seg = 0
     t_wall0 = prog["wall_s"]
     calls = 0
     while True:
         d = st.indenter_offset_mm - gap
-        done = st.indenter_offset_mm >= exp.max_travel_mm - 1e-12
-        if lo.depth_from == "zero_force" and prog["zeroed"]:
-            done = done or d >= prog["zero_d"] + lo.depth_mm - 1e-12
-        else:  # counted from contact, or the force never reached the re-zeroing threshold
-            done = done or st.indenter_offset_mm >= travel - 1e-12
+        done = st.indenter_offset_mm >= _run_end(exp, lo, prog)[0] - 1e-12
         need_arrays = d >= prog["next_frame"] or d >= prog["next_snapshot"] or d >= prog["next_density"] \
             or d >= prog["next_checkpoint"] or done
         if d >= prog["next_sample"] or done:
@@ -389,16 +385,22 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
             now = time.perf_counter()
             rate = steps_seg / max(now - t_seg, 1e-9)
             per_step = max(st.dt * max(st.indenter_speed, 1e-300), 1e-300)
-            # where the run ends: the travel from contact, or, once the force has reached the
-            # re-zeroing threshold, the depth counted from there (the study's curve)
-            end, shown = travel, d
-            if lo.depth_from == "zero_force" and prog["zeroed"]:
-                end = min(gap + prog["zero_d"] + lo.depth_mm, exp.max_travel_mm)
-                shown = d - prog["zero_d"]
+            end, d_from = _run_end(exp, lo, prog)
             eta = max(end - st.indenter_offset_mm, 0.0) / per_step / max(rate, 1e-9)
-            rep.update(st.indenter_offset_mm, shown, st.indenter_force_n, rate, eta, total=end)
+            rep.update(st.indenter_offset_mm, d - d_from, st.indenter_force_n, rate, eta, total=end)
             if now - t_seg > 30:
                 t_seg, steps_seg = now, 0
+
+
+def _run_end(exp, lo, prog: dict) -> tuple[float, float]:
+    """(the indenter offset at which the run ends, the displacement its depth is counted
+    from) [mm]: the travel from contact, and contact; or, with depth_from = "zero_force"
+    once the force has reached the re-zeroing threshold, that point plus the depth, and
+    that point (the study's curve). Never past max_travel."""
+    if lo.depth_from == "zero_force" and prog["zeroed"]:
+        return min(exp.start_gap_mm + prog["zero_d"] + lo.depth_mm, exp.max_travel_mm), prog["zero_d"]
+    # counted from contact, or the force has not reached the re-zeroing threshold (yet)
+    return min(exp.travel_mm, exp.max_travel_mm), 0.0
 
 
 def _kinetic_check(prog: dict, st, e: dict, lo, echo, d: float) -> None:
