@@ -131,7 +131,8 @@ def pinv3(A, rel_tol, out, S, Q, s_min=0.0):
     With ``s_min`` > 0 the inverse is regularised: each eigenvalue l = sigma^2 of A^T A
     is replaced by max(l, s_min^2), so a singular value sigma of A maps to
     sigma / max(sigma, s_min)^2 <= 1 / s_min (exact 1/sigma for sigma >= s_min, and
-    going smoothly to 0 as sigma -> 0, like the pseudo-inverse).
+    going smoothly to 0 as sigma -> 0, like the pseudo-inverse); the solver computes that
+    one in closed form (regularised_inverse) and keeps this as its reference (tests).
     Returns the rank kept (0..3).
     """
     for a in range(3):
@@ -197,7 +198,8 @@ def regularised_inverse(A, s2, out, S):
 
     which maps u to g(lam) u and the plane's eigenvectors to g(mu1), g(mu2); g[a, b] is
     the divided difference (_clamped_recip_dd). ``S`` is scratch. Equal to pinv3 to
-    round-off (tests/unit/test_sph_core.py) in about a quarter of its time.
+    round-off (tests/unit/test_sph_core.py) in about a third of its time (158 against
+    500 ns).
     """
     for a in range(3):
         for b in range(a, 3):
@@ -286,6 +288,7 @@ def regularised_inverse(A, s2, out, S):
     for a in range(3):
         for b in range(3):
             out[a, b] = S[a, 0] * A[b, 0] + S[a, 1] * A[b, 1] + S[a, 2] * A[b, 2]
+
 
 def correction_inverse(A, det_min, s_min, out, S, Q):
     """C = A^-1 when |det A| > det_min and ||A^-1||_inf <= 1 / s_min, else the

@@ -70,6 +70,20 @@ def initial_state(model: Model) -> State:
     return st
 
 
+def _derived(model: Model, key, make):
+    """A value derived from the frozen model, made on first use and kept on it (the model
+    never changes, so it never goes stale; a model made with dataclasses.replace starts
+    without it)."""
+    store = model.__dict__.get("_derived")
+    if store is None:
+        store = {}
+        object.__setattr__(model, "_derived", store)
+    v = store.get(key)
+    if v is None:
+        v = store[key] = make()
+    return v
+
+
 def stable_time_step(model: Model, state: State) -> float:
     """dt = cfl h / (c_max + |v|_max), also below the contact spring's limit [s].
 
@@ -86,12 +100,7 @@ def stable_step_for(model: Model, vmax: float) -> float:
     """The stable step of :func:`stable_time_step` for a largest particle speed vmax
     [mm/s] (shared by the CPU and GPU paths)."""
     s = model.settings
-    ext = getattr(model, "_extremes_cache", None)
-    if ext is None:
-        # the model is frozen: its largest wave speed and smallest mass, once
-        ext = (float(model.c_sound.max()), float(model.mass.min()))
-        object.__setattr__(model, "_extremes_cache", ext)
-    c_max, m_min = ext
+    c_max, m_min = _derived(model, "extremes", lambda: (float(model.c_sound.max()), float(model.mass.min())))
     dt = s.cfl * model.h / (c_max + vmax)
     k = model.loading.contact_stiffness_n_per_mm
     if model.loading.indenter is not None and k > 0:
@@ -224,8 +233,7 @@ def constraint_arrays(model: Model):
     """Per-particle constraint arrays of the loading (built once per model, shared by the
     CPU and GPU kicks): fixed flag (n,) int8, roller mask (n, 3) int8, prescribed flag
     (n,) int8, prescribed velocity (n, 3) [mm/s]."""
-    c = getattr(model, "_constraint_cache", None)
-    if c is None:
+    def make():
         lo = model.loading
         n = model.n
         fixed = np.zeros(n, np.int8)
@@ -238,18 +246,14 @@ def constraint_arrays(model: Model):
         if lo.prescribed.size:
             pres[lo.prescribed] = 1
             pres_v[lo.prescribed] = lo.prescribed_velocity
-        c = (fixed, roller, pres, pres_v)
-        object.__setattr__(model, "_constraint_cache", c)
-    return c
+        return fixed, roller, pres, pres_v
+
+    return _derived(model, "constraints", make)
 
 
 def sound_speeds(model: Model, dtype) -> np.ndarray:
     """The model's wave speeds in the state's dtype (converted once per model and dtype)."""
-    c = getattr(model, "_sound_cache", None)
-    if c is None or c.dtype != np.dtype(dtype):
-        c = np.ascontiguousarray(model.c_sound, dtype=dtype)
-        object.__setattr__(model, "_sound_cache", c)
-    return c
+    return _derived(model, ("c_sound", np.dtype(dtype)), lambda: np.ascontiguousarray(model.c_sound, dtype=dtype))
 
 
 def _neighbours(model: Model, state: State):
@@ -418,8 +422,5 @@ class _Work:
         st.acc += (st.f_contact / m.mass[:, None]).astype(st.acc.dtype)
 
     def _packed_indenter(self) -> np.ndarray:
-        p = getattr(self.m, "_packed_cache", None)
-        if p is None:
-            p = np.ascontiguousarray(self.m.loading.indenter.pack(), dtype=np.float64)
-            object.__setattr__(self.m, "_packed_cache", p)
-        return p
+        return _derived(self.m, "indenter",
+                        lambda: np.ascontiguousarray(self.m.loading.indenter.pack(), dtype=np.float64))
