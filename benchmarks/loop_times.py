@@ -51,7 +51,7 @@ def main() -> None:
     # the fill needs one spare slot past the rows (fill_candidates_body)
     j = np.empty(nl.pair_count + 1, np.int32)
     w = np.empty(nl.pair_count + 1)
-    gw = np.empty((nl.pair_count + 1, 3))
+    fw = np.empty(nl.pair_count + 1)
     C, active, L = np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3, 3))
     cs = sound_speeds(model, np.float64)
     R, B, A = np.zeros((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 5))
@@ -61,21 +61,21 @@ def main() -> None:
         ("count the pairs among the candidates",
          lambda: _cpu.count_from_candidates(st.x, c.start, c.j, 2 * h, counts)),
         ("fill the pairs (W, grad W)",
-         lambda: _cpu.fill_from_candidates(st.x, c.start, c.j, 2 * h, h, kern, nl.start, j, w, gw)),
+         lambda: _cpu.fill_from_candidates(st.x, c.start, c.j, 2 * h, h, kern, vl.kernel_values, nl.start, j, w, fw)),
         ("gradient pass (M, its inverse, L)",
-         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction,
+         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, s.kernel_correction,
                                s.correction_det_min, s.correction_min_singular, C, active, L)),
         ("gradient pass without correction",
-         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.gw, False,
+         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, False,
                                s.correction_det_min, s.correction_min_singular, C, active, L)),
     ]
     for name, fn in rows:
         print(f"{name:<40} {_best_ms(fn, args.reps):7.1f} ms")
-    _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.gw, s.kernel_correction, s.correction_det_min,
+    _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, s.kernel_correction, s.correction_det_min,
                   s.correction_min_singular, C, active, L)
     print(f"{'  (particles with the full inverse)':<40} {100 * active.mean():7.1f} %")
     force = _best_ms(lambda: _cpu.forces(st.x, st.v, model.mass, st.rho, cs, h, st.sig, R, nl.start, nl.j, nl.w,
-                                         nl.gw, C, s.kernel_correction, s.av_alpha, s.av_beta, 0, model.w_dp, acc,
+                                         nl.fw, C, s.kernel_correction, s.av_alpha, s.av_beta, 0, model.w_dp, acc,
                                          pav, pas, B, A, nl.band), args.reps)
     print(f"{'force pass (half pairs)':<40} {force:7.1f} ms")
     print(f"{'whole step':<40} {_best_ms(lambda: step(model, st), args.reps):7.1f} ms")

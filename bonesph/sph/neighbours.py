@@ -1,12 +1,20 @@
 """Neighbour search: a cell list rebuilt every step, giving a CSR list of all pairs within
-the kernel support, with each pair's kernel value and gradient computed once.
+the kernel support, with each pair's kernel value and gradient factor computed once.
 
 Layout of a :class:`NeighbourList` (full list: every pair appears as i->j and j->i):
 
 - ``start`` (n + 1,) int64: the neighbours of i are ``j[start[i]:start[i+1]]``;
 - ``j`` (npairs,) int32;
 - ``w`` (npairs,) W(r_ij) [1/mm^3];
-- ``gw`` (npairs, 3) grad_i W_ij = dW/dr (x_i - x_j)/r_ij [1/mm^4].
+- ``fw`` (npairs,) the gradient factor F_ij = (dW/dr)/r_ij [1/mm^5], so that
+  grad_i W_ij = F_ij (x_i - x_j) at the positions the list was made for.
+
+The pair loops form grad_i W_ij from F_ij and the positions they read anyway: storing
+the factor instead of the vector cuts the pair data written every step from 36 to 20
+bytes and that read by the gradient pass from 28 to 12 (the gradient pass went from
+14.6 to 9.3 ms at 100,000 particles, two threads), and the vector formed is the same
+product, so the same bits. :meth:`NeighbourList.gradients` gives the vectors to code
+that wants them stored.
 
 The cell edge equals the support radius 2h, so the 27 cells around a particle's cell hold
 all its neighbours. :func:`neighbours_reference` (scipy's k-d tree) is the independent
@@ -29,7 +37,7 @@ class NeighbourList:
     start: np.ndarray
     j: np.ndarray
     w: np.ndarray
-    gw: np.ndarray
+    fw: np.ndarray
     #: an upper bound of max(j - i) over the pairs (-1: not known); a Verlet list's
     #: candidates give it (the force loop's chunks, bonesph.sph._cpu.forces)
     band: int = -1
@@ -39,10 +47,16 @@ class NeighbourList:
         """Directed pairs (each unordered pair counts twice)."""
         return int(self.j.shape[0])
 
+    def gradients(self, x: np.ndarray) -> np.ndarray:
+        """grad_i W_ij = F_ij (x_i - x_j) of every pair, (npairs, 3) [1/mm^4], with ``x``
+        the positions the list was made for (the pair loops form the same products)."""
+        i = np.repeat(np.arange(self.start.shape[0] - 1), np.diff(self.start))
+        return self.fw[:, None] * (x[i] - x[self.j])
+
 
 def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,
                      radius: float | None = None) -> NeighbourList:
-    """Pairs within 2h of each particle, with W and grad W, by a cell list.
+    """Pairs within 2h of each particle, with W and the gradient factor, by a cell list.
 
     Args:
         x: positions [mm], (n, 3).
@@ -79,9 +93,9 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     npairs = int(start[-1])
     j = np.empty(npairs, dtype=np.int32)
     w = np.empty(npairs, dtype=x.dtype)
-    gw = np.empty((npairs, 3), dtype=x.dtype)
-    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, start, j, w, gw)
-    return NeighbourList(start=start, j=j, w=w, gw=gw)
+    fw = np.empty(npairs, dtype=x.dtype)
+    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, start, j, w, fw)
+    return NeighbourList(start=start, j=j, w=w, fw=fw)
 
 
 def neighbours_reference(x: np.ndarray, h: float) -> list[set[int]]:
@@ -99,7 +113,7 @@ class VerletLists:
     Candidates are all pairs within 2h (1 + skin) found by the cell list; they are rebuilt
     when any particle has moved more than half the skin since, so no pair within 2h can be
     missing (two particles approach by at most twice the largest displacement). Every
-    step the candidates are filtered to r < 2h and W, grad W computed: the same pairs as
+    step the candidates are filtered to r < 2h and W, F computed: the same pairs as
     :func:`build_neighbours`, at a fraction of the search cost (about 1.5 candidates per
     pair instead of the 27 cells' ~90 particles).
 
@@ -107,11 +121,14 @@ class VerletLists:
         h: smoothing length [mm].
         kernel: kernels.CUBIC or kernels.WENDLAND_C2.
         skin: skin as a fraction of the support 2h.
+        kernel_values: fill W_ij as well (the artificial stress and XSPH need it). Without
+            it the lists' ``w`` is empty: 8 bytes a pair less to write every step.
     """
 
-    def __init__(self, h: float, kernel: int = 0, skin: float = 0.15) -> None:
+    def __init__(self, h: float, kernel: int = 0, skin: float = 0.15, kernel_values: bool = True) -> None:
         self.h = h
         self.kernel = kernel
+        self.kernel_values = bool(kernel_values)
         self.skin_mm = skin * 2.0 * h
         self.x_ref = None
         self.candidates = None
@@ -143,9 +160,9 @@ class VerletLists:
         npairs = int(start[-1])
         if self._buf is None or self._buf[0].shape[0] < npairs + 1 or self._buf[1].dtype != x.dtype:
             cap = int(npairs * 1.2) + 16
-            self._buf = (np.empty(cap, dtype=np.int32), np.empty(cap, dtype=x.dtype),
-                         np.empty((cap, 3), dtype=x.dtype))
+            self._buf = (np.empty(cap, dtype=np.int32), np.empty(cap if self.kernel_values else 0, dtype=x.dtype),
+                         np.empty(cap, dtype=x.dtype))
         # one spare slot past the rows (fill_candidates_body writes the overflow there)
-        j, w, gw = (b[:npairs + 1] for b in self._buf)
-        _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, start, j, w, gw)
-        return NeighbourList(start=start, j=j[:npairs], w=w[:npairs], gw=gw[:npairs], band=self.band)
+        j, w, fw = (b[:npairs + 1] for b in self._buf)
+        _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, self.kernel_values, start, j, w, fw)
+        return NeighbourList(start=start, j=j[:npairs], w=w[:npairs], fw=fw[:npairs], band=self.band)

@@ -14,6 +14,11 @@ Swift 2001; Monaghan 1989):
 - acceleration  a_i = sum_j m_j [sig_i C_i/rho_i^2 + sig_j C_j/rho_j^2 - Pi_ij I
   + f_ij^n (R_i + R_j)] . grad_i W_ij
 - XSPH  dv_i = eps sum_j m_j / rho_ij (v_j - v_i) W_ij
+
+A neighbour row stores, per pair, j, W_ij and the gradient factor F_ij = (dW/dr)/r, not
+the gradient itself: grad_i W_ij = F_ij (x_i - x_j) is formed in the pair loops from the
+positions they read anyway (``pair_gradient``), bit for bit the vector the fill would
+have stored, at a third of the pair data to write and read.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, moment_rows9, monaghan_viscosity
 
 __all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body",
-           "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
+           "pair_gradient", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis",
            "gradient2_body",
            "pair_vectors2_body",
@@ -68,8 +73,9 @@ def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
     return c
 
 
-def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, gw):
-    """Neighbours of i with W and grad_i W_ij = dW/dr (x_i - x_j)/r, into its CSR row."""
+def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, fw):
+    """Neighbours of i with W and the gradient factor F_ij = (dW/dr)/r (grad_i W_ij =
+    F_ij (x_i - x_j)), into its CSR row."""
     cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
     p_out = start[i]
     for dz in range(-1, 2):
@@ -96,9 +102,7 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, s
                     jlist[p_out] = j
                     wv, f = kernel_pair(kernel, r, 1.0 / h)
                     w[p_out] = wv
-                    gw[p_out, 0] = f * d0
-                    gw[p_out, 1] = f * d1
-                    gw[p_out, 2] = f * d2
+                    fw[p_out] = f
                     p_out += 1
 
 
@@ -115,13 +119,15 @@ def count_candidates_body(i, x, cstart, cj, r2max):
     return c
 
 
-def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw):
-    """The candidates of i within the support, with W and grad_i W_ij, into its CSR row.
+def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, with_w, start, jlist, w, fw):
+    """The candidates of i within the support, with the gradient factor F_ij and, when
+    ``with_w``, W_ij, into its CSR row (only the artificial stress and XSPH read W; without
+    them ``w`` is not written, which saves 8 of the 20 bytes a pair).
 
     Without branches on the distance: every candidate is evaluated (kernel_pair is 0
     beyond the support) and written at the row's next free slot, which advances only for
     a candidate inside; once the row is full (count_candidates_body counted it) the rest
-    go to the last slot of the arrays, which lies past every row (``jlist``, ``w``, ``gw``
+    go to the last slot of the arrays, which lies past every row (``jlist``, ``w``, ``fw``
     hold npairs + 1 entries; concurrent rows may all write it, nothing reads it). A
     quarter of the candidates lie beyond the support, and the branch on each was the
     loop's largest cost (31 against 25 ms per 100,000 particles, one thread)."""
@@ -142,14 +148,20 @@ def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, start, jlist, w, gw
         wv, f = kernel_pair(kernel, math.sqrt(r2), inv_h)
         k = p_out if p_out < end else spare
         jlist[k] = j
-        w[k] = wv
-        gw[k, 0] = f * d0
-        gw[k, 1] = f * d1
-        gw[k, 2] = f * d2
+        fw[k] = f
+        if with_w:  # the same for every pair of a run: predicted
+            w[k] = wv
         p_out += 1 if r2 < r2max else 0
 
 
-def correction_body(i, x, m, rho, start, jlist, gw, det_min, s_min, C, active, Mt, out, S, Q):
+def pair_gradient(i, j, p, x, fw):
+    """grad_i W_ij = F_ij (x_i - x_j) of the pair in row slot p, as a 3-tuple: the same
+    product the fill would have stored, so the same bits."""
+    f = fw[p]
+    return f * (x[i, 0] - x[j, 0]), f * (x[i, 1] - x[j, 1]), f * (x[i, 2] - x[j, 2])
+
+
+def correction_body(i, x, m, rho, start, jlist, fw, det_min, s_min, C, active, Mt, out, S, Q):
     """C_i (pseudo-inverse where M_i is singular); active[i] = 1 for a full inverse."""
     for a in range(3):
         for b in range(3):
@@ -157,17 +169,18 @@ def correction_body(i, x, m, rho, start, jlist, gw, det_min, s_min, C, active, M
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         vj = m[j] / rho[i]
+        g = pair_gradient(i, j, p, x, fw)
         for a in range(3):
             dxa = vj * (x[j, a] - x[i, a])
             for b in range(3):
-                Mt[b, a] += dxa * gw[p, b]  # transposed: Mt = M^T
+                Mt[b, a] += dxa * g[b]  # transposed: Mt = M^T
     active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
     for a in range(3):
         for b in range(3):
             C[i, a, b] = out[a, b]
 
 
-def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L):
+def velocity_gradient_body(i, x, v, m, rho, start, jlist, fw, C, use_correction, L):
     """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij [1/s]."""
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
     vi0 = v[i, 0]
@@ -176,9 +189,7 @@ def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         f = m[j] / rho[i]
-        g0 = gw[p, 0]
-        g1 = gw[p, 1]
-        g2 = gw[p, 2]
+        g0, g1, g2 = pair_gradient(i, j, p, x, fw)
         if use_correction:
             c0 = C[i, 0, 0] * g0 + C[i, 0, 1] * g1 + C[i, 0, 2] * g2
             c1 = C[i, 1, 0] * g0 + C[i, 1, 1] * g1 + C[i, 1, 2] * g2
@@ -209,7 +220,7 @@ def velocity_gradient_body(i, v, m, rho, start, jlist, gw, C, use_correction, L)
     L[i, 2, 2] = l22
 
 
-def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q):
+def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q):
     """Correction matrix and corrected velocity gradient of particle i in one neighbour pass.
 
     C_i depends only on i's own neighbourhood, and the corrected gradient is the raw one
@@ -228,9 +239,10 @@ def gradient_body(i, x, v, m, rho, start, jlist, gw, use_correction, det_min, s_
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
         f = m[j] / rho[i]
-        g0 = gw[p, 0]
-        g1 = gw[p, 1]
-        g2 = gw[p, 2]
+        fk = fw[p]
+        g0 = fk * (xi0 - x[j, 0])
+        g1 = fk * (xi1 - x[j, 1])
+        g2 = fk * (xi2 - x[j, 2])
         d0 = f * (v[j, 0] - vi0)
         d1 = f * (v[j, 1] - vi1)
         d2 = f * (v[j, 2] - vi2)
@@ -310,13 +322,11 @@ def own_stress_term(i, B):
     return (B[i, 0, 0], B[i, 0, 1], B[i, 0, 2], B[i, 1, 0], B[i, 1, 1], B[i, 1, 2], B[i, 2, 0], B[i, 2, 1], B[i, 2, 2])
 
 
-def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av_beta, as_n, w_dp):
-    """The stabilisation terms of pair (i, j) in the momentum sum of i: (s0, s1, s2) to add
-    to the bracket [...] . grad_i W_ij (-Pi_ij grad W + f^n (R_i + R_j) grad W), and the
-    pair's viscous and artificial-stress powers, half of each to i [mJ/s]."""
-    g0 = gw[p, 0]
-    g1 = gw[p, 1]
-    g2 = gw[p, 2]
+def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha, av_beta, as_n, w_dp):
+    """The stabilisation terms of pair (i, j) in the momentum sum of i, with (g0, g1, g2)
+    = grad_i W_ij: (s0, s1, s2) to add to the bracket [...] . grad_i W_ij (-Pi_ij grad W
+    + f^n (R_i + R_j) grad W), and the pair's viscous and artificial-stress powers, half
+    of each to i [mJ/s]."""
     s0 = 0.0 * x[i, 0]
     s1 = 0.0 * x[i, 0]
     s2 = 0.0 * x[i, 0]
@@ -351,30 +361,28 @@ def pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av
     return s0, s1, s2, pav, pas
 
 
-def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta, as_n, w_dp):
+def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta, as_n, w_dp):
     """The momentum term of pair (i, j): t = [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] .
     grad_i W_ij with B = sigma C / rho^2 (stress_term_body), so that i gets m_j t and j
     gets -m_i t (every factor in the bracket is symmetric in i, j and grad_j W_ji =
     -grad_i W_ij, exactly in floating point); and the pair's viscous and artificial-stress
     powers, the half that goes to each of i and j [mJ/s]. Returns (t0, t1, t2, pav, pas)."""
-    g0 = gw[p, 0]
-    g1 = gw[p, 1]
-    g2 = gw[p, 2]
+    g0, g1, g2 = pair_gradient(i, j, p, x, fw)
     t0 = (bi[0] + B[j, 0, 0]) * g0 + (bi[1] + B[j, 0, 1]) * g1 + (bi[2] + B[j, 0, 2]) * g2
     t1 = (bi[3] + B[j, 1, 0]) * g0 + (bi[4] + B[j, 1, 1]) * g1 + (bi[5] + B[j, 1, 2]) * g2
     t2 = (bi[6] + B[j, 2, 0]) * g0 + (bi[7] + B[j, 2, 1]) * g1 + (bi[8] + B[j, 2, 2]) * g2
     dav = 0.0 * t0
     das = 0.0 * t0
     if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
-        s0, s1, s2, dav, das = pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha, av_beta,
-                                                  as_n, w_dp)
+        s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha,
+                                                  av_beta, as_n, w_dp)
         t0 += s0
         t1 += s1
         t2 += s2
     return t0, t1, t2, dav, das
 
 
-def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                 power_av, power_as):
     """Acceleration of particle i [mm/s^2] over its full neighbour row:
     a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij (pair_force);
@@ -388,7 +396,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha
     bi = own_stress_term(i, B)
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta,
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
                                           as_n, w_dp)
         a0 += m[j] * t0
         a1 += m[j] * t1
@@ -402,7 +410,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha
     power_as[i] = pas
 
 
-def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, P):
+def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P):
     """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
     particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
     pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P
@@ -420,7 +428,7 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, gw, av_
         j = jlist[p]
         if j < i:
             continue
-        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, gw, av_alpha, av_beta,
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
                                           as_n, w_dp)
         mj = m[j]
         a0 += mj * t0
@@ -455,7 +463,7 @@ def quadratic_basis(d0, d1, d2, inv_h, P):
     P[8] = d0 * d1 * inv_h
 
 
-def pair_basis(i, j, p, x, gw, inv_h, P):
+def pair_basis(i, j, p, x, fw, inv_h, P):
     """The second-order terms of pair (i, j): P = P(d) for d = x_j - x_i (quadratic_basis),
     and the returned weight psi_ij = grad_i W_ij . d / |d|^2 (0 for coincident particles)."""
     d0 = x[j, 0] - x[i, 0]
@@ -465,10 +473,11 @@ def pair_basis(i, j, p, x, gw, inv_h, P):
     r2 = d0 * d0 + d1 * d1 + d2 * d2
     if r2 <= 0.0:
         return 0.0 * x[i, 0]
-    return (gw[p, 0] * d0 + gw[p, 1] * d1 + gw[p, 2] * d2) / r2
+    g0, g1, g2 = pair_gradient(i, j, p, x, fw)
+    return (g0 * d0 + g1 * d1 + g2 * d2) / r2
 
 
-def gradient2_body(i, x, v, m, rho, start, jlist, gw, h, det_min, s_min, piv_min, A3, active, L,
+def gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
                    Am, T, P, Lf, sc, z, out9, Mt, out, S, Q):
     """Second-order corrected gradient of particle i (exact for quadratic fields).
 
@@ -491,7 +500,7 @@ def gradient2_body(i, x, v, m, rho, start, jlist, gw, h, det_min, s_min, piv_min
     inv_h = 1.0 / h
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        f = m[j] / rho[i] * pair_basis(i, j, p, x, gw, inv_h, P)
+        f = m[j] / rho[i] * pair_basis(i, j, p, x, fw, inv_h, P)
         for a in range(9):
             fa = f * P[a]
             for b in range(a, 9):
@@ -531,14 +540,14 @@ def gradient2_body(i, x, v, m, rho, start, jlist, gw, h, det_min, s_min, piv_min
             L[i, a, b] = s
 
 
-def pair_vectors2_body(i, x, start, jlist, gw, h, A3, g, P):
+def pair_vectors2_body(i, x, start, jlist, fw, h, A3, g, P):
     """g_ij = psi_ij A3_i P(d) for every neighbour j of particle i: the pair vectors of the
     second-order gradient, grad u_i = 1/rho_i sum_j m_j (u_j - u_i) (x) g_ij (gradient2_body
     forms the same sum without storing them; the static operator of bonesph stiffness
     needs them one by one)."""
     inv_h = 1.0 / h
     for p in range(start[i], start[i + 1]):
-        psi = pair_basis(i, jlist[p], p, x, gw, inv_h, P)
+        psi = pair_basis(i, jlist[p], p, x, fw, inv_h, P)
         for a in range(3):
             t = 0.0 * x[i, 0]
             for k in range(9):
@@ -554,7 +563,7 @@ def stress_term2_body(i, sig, A3, rho, S2):
             S2[i, a, k] = (sig[i, a, 0] * A3[i, 0, k] + sig[i, a, 1] * A3[i, 1, k] + sig[i, a, 2] * A3[i, 2, k]) * ri2
 
 
-def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, gw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                  power_av, power_as, P):
     """Acceleration of particle i with the second-order correction [mm/s^2]:
     a_i = sum_j m_j [sig_i g_ij / rho_i^2 - sig_j g_ji / rho_j^2 + stabilisation], the
@@ -569,7 +578,7 @@ def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, gw, av_alp
     inv_h = 1.0 / h
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        psi = pair_basis(i, j, p, x, gw, inv_h, P)
+        psi = pair_basis(i, j, p, x, fw, inv_h, P)
         t0 = 0.0 * x[i, 0]
         t1 = 0.0 * x[i, 0]
         t2 = 0.0 * x[i, 0]
@@ -585,8 +594,9 @@ def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, gw, av_alp
         t1 *= psi
         t2 *= psi
         if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
-            s0, s1, s2, dav, das = pair_stabilisation(i, j, p, x, v, m, rho, c_sound, h, R, w, gw, av_alpha,
-                                                      av_beta, as_n, w_dp)
+            g0, g1, g2 = pair_gradient(i, j, p, x, fw)
+            s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w,
+                                                      av_alpha, av_beta, as_n, w_dp)
             t0 += s0
             t1 += s1
             t2 += s2
@@ -768,7 +778,7 @@ def family():
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse, pp.correction_inverse,
             pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body,
-            correction_body, velocity_gradient_body, gradient_body, stress_term_body,
+            pair_gradient, correction_body, velocity_gradient_body, gradient_body, stress_term_body,
             own_stress_term, pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis,
             pair_basis,
             gradient2_body, pair_vectors2_body,

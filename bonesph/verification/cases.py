@@ -62,10 +62,10 @@ def kernel_case(quick: bool) -> list[CaseResult]:
     rho = np.ones(n)
     C = np.empty((n, 3, 3))
     active = np.empty(n)
-    _cpu.correction_matrices(xp, m, rho, nl.start, nl.j, nl.gw, 1e-3, 0.0, C, active)
+    _cpu.correction_matrices(xp, m, rho, nl.start, nl.j, nl.fw, 1e-3, 0.0, C, active)
     A = np.array([[1.0, 2.0, 0.5], [0.3, -1.0, 2.0], [0.0, 0.4, 1.5]])
     L = np.empty((n, 3, 3))
-    _cpu.velocity_gradient(xp, xp @ A.T, m, rho, nl.start, nl.j, nl.gw, C, True, L)
+    _cpu.velocity_gradient(xp, xp @ A.T, m, rho, nl.start, nl.j, nl.fw, C, True, L)
     err = float(np.abs(L - A).max() / np.abs(A).max())
     # Corrected gradient of a linear field is exact: only round-off remains.
     out.append(check("kernel_linear_gradient_corrected", err, 0.0, 1e-10,
