@@ -4,6 +4,14 @@
 
 Each loop is compiled twice, parallel and serial; models below
 :data:`bonesph.sph.backend.SERIAL_BELOW` particles use the serial one.
+
+The loops are compiled with :data:`FASTMATH`: a product followed by a sum may become one
+fused multiply-add (what CUDA compilers do by default). It rounds once instead of twice,
+so results move at float64 round-off (1e-15 relative, measured on the velocity
+gradient), and the pair passes, which are bound by scalar floating-point throughput, do
+a third fewer operations (the gradient pass: 29 -> 25 ms at 100,000 particles, one
+thread). Only contraction: no reassociation, and NaN and infinity keep their meaning, so
+the NaN checks and the sums' order (the same on any thread count) are untouched.
 """
 
 from __future__ import annotations
@@ -15,6 +23,9 @@ import numpy as np
 
 from bonesph.sph import particle_loops as _pl
 from bonesph.sph.backend import SERIAL_BELOW, compile_family
+
+#: LLVM fast-math flags of the CPU loops: fused multiply-add contraction only.
+FASTMATH = {"contract"}
 
 _F = compile_family(_pl.family())
 kernel_w = _F.kernel_w
@@ -49,11 +60,11 @@ class _TwoWay:
 
     def __init__(self, fn, serial_below: int = SERIAL_BELOW):
         self.serial_below = serial_below
-        self.parallel = nb.njit(parallel=True, cache=True)(fn)
+        self.parallel = nb.njit(parallel=True, cache=True, fastmath=FASTMATH)(fn)
         clone = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__,
                                    fn.__closure__)
         clone.__qualname__ = fn.__qualname__ + "_serial"
-        self.serial = nb.njit(parallel=False, cache=True)(clone)
+        self.serial = nb.njit(parallel=False, cache=True, fastmath=FASTMATH)(clone)
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
 
@@ -264,7 +275,7 @@ class _Forces:
         full = _TwoWay(_forces_full)  # two compiled copies under distinct names (the disk cache)
         self.serial = full.serial
         self.full_parallel = full.parallel
-        self.parallel = nb.njit(parallel=True, cache=True)(_forces_half)
+        self.parallel = nb.njit(parallel=True, cache=True, fastmath=FASTMATH)(_forces_half)
         self.__doc__ = type(self).__doc__
 
     def chunks(self, n: int, band: int) -> int:
