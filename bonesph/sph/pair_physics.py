@@ -23,11 +23,13 @@ def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta)
     """
     # a select instead of a branch: receding pairs give mu = 0, so Pi = 0 exactly, and the
     # pair loop has no unpredictable branch (half the pairs approach); NaN stays NaN
+    # one division: Pi = mu (beta mu - alpha c) / rho = hv (beta hv - alpha c den) /
+    # (rho den^2) with hv = h v.x, den = r^2 + 0.01 h^2 (the pair loop's only divisions)
     vr = vx * dx + vy * dy + vz * dz
     vr = 0.0 * vr if vr >= 0.0 else vr
-    r2 = dx * dx + dy * dy + dz * dz
-    mu = h * vr / (r2 + 0.01 * h * h)
-    return (-alpha * c_mean * mu + beta * mu * mu) / rho_mean
+    den = dx * dx + dy * dy + dz * dz + 0.01 * h * h
+    hv = h * vr
+    return hv * (beta * hv - alpha * c_mean * den) / (rho_mean * den * den)
 
 
 def inv3_or_identity(A, det_min, out):

@@ -226,6 +226,11 @@ def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_
     C_i depends only on i's own neighbourhood, and the corrected gradient is the raw one
     times C_i^T: L_i = [1/rho_i sum_j m_j (v_j - v_i) (x) grad_i W_ij] C_i^T, so both come
     from the same sums (equal to correction_body followed by velocity_gradient_body).
+
+    Per pair, with q = x_i - x_j and the pair's weight g = (m_j/rho_i) F_ij q (its volume
+    times grad_i W_ij): L_raw += (v_j - v_i) (x) g and M^T[b, a] -= q_a g_b, since
+    x_j - x_i = -q. Folding m_j/rho_i into g once costs a third fewer operations than
+    scaling both differences by it (the pass is bound by scalar floating-point work).
     """
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
     # M^T accumulated in scalars (registers), written to Mt after the pass
@@ -238,14 +243,16 @@ def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_
     xi2 = x[i, 2]
     for p in range(start[i], start[i + 1]):
         j = jlist[p]
-        f = m[j] / rho[i]
-        fk = fw[p]
-        g0 = fk * (xi0 - x[j, 0])
-        g1 = fk * (xi1 - x[j, 1])
-        g2 = fk * (xi2 - x[j, 2])
-        d0 = f * (v[j, 0] - vi0)
-        d1 = f * (v[j, 1] - vi1)
-        d2 = f * (v[j, 2] - vi2)
+        c = m[j] / rho[i] * fw[p]
+        q0 = xi0 - x[j, 0]
+        q1 = xi1 - x[j, 1]
+        q2 = xi2 - x[j, 2]
+        g0 = c * q0
+        g1 = c * q1
+        g2 = c * q2
+        d0 = v[j, 0] - vi0
+        d1 = v[j, 1] - vi1
+        d2 = v[j, 2] - vi2
         l00 += d0 * g0
         l01 += d0 * g1
         l02 += d0 * g2
@@ -256,18 +263,15 @@ def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_
         l21 += d2 * g1
         l22 += d2 * g2
         if use_correction:
-            e0 = f * (x[j, 0] - xi0)
-            e1 = f * (x[j, 1] - xi1)
-            e2 = f * (x[j, 2] - xi2)
-            t00 += e0 * g0
-            t10 += e0 * g1
-            t20 += e0 * g2
-            t01 += e1 * g0
-            t11 += e1 * g1
-            t21 += e1 * g2
-            t02 += e2 * g0
-            t12 += e2 * g1
-            t22 += e2 * g2
+            t00 -= q0 * g0
+            t10 -= q0 * g1
+            t20 -= q0 * g2
+            t01 -= q1 * g0
+            t11 -= q1 * g1
+            t21 -= q1 * g2
+            t02 -= q2 * g0
+            t12 -= q2 * g1
+            t22 -= q2 * g2
     if use_correction:
         Mt[0, 0] = t00
         Mt[0, 1] = t01
