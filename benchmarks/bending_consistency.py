@@ -34,7 +34,7 @@ def main(nh: int = 5, nl: int = 40) -> None:
     v = np.zeros((n, 3))
     v[:, 0] = z * x[:, 0]
     v[:, 2] = -0.5 * x[:, 0] ** 2
-    _cpu.gradient(x, v, m, rho, nb.start, nb.j, nb.fw, True, 1e-3, 0.0, C, act, L)
+    _cpu.gradient(x, v, m, rho, nb.rows, nb.j, nb.fw, True, 1e-3, 0.0, C, act, L)
     mid = (x[:, 0] > 0.25 * nl * dx) & (x[:, 0] < 0.75 * nl * dx)
     print(f"beam {nh} particles thick, corrected cubic kernel, h = 1.2 dx")
     for k in range(nh):
@@ -45,7 +45,7 @@ def main(nh: int = 5, nl: int = 40) -> None:
     sig = np.zeros((n, 3, 3))
     sig[:, 0, 0] = z
     acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
-    _cpu.forces(x, np.zeros((n, 3)), m, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nb.start, nb.j, nb.w, nb.fw,
+    _cpu.forces(x, np.zeros((n, 3)), m, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nb.rows, nb.j, nb.w, nb.fw,
                 C, True, 0.0, 0.0, 0, 1.0, acc, pav, pas)
     print(f"  max |div sigma| of the exact bending stress (interior in x): {np.abs(acc[mid]).max():.2e} (exact 0)")
 

@@ -47,34 +47,33 @@ def main() -> None:
     vl = st.cache["verlet"]
     c = vl.candidates
     nl = vl.update(st.x)
-    counts = np.empty(n, np.int64)
-    # the fill needs one spare slot past the rows (fill_candidates_body)
-    j = np.empty(nl.pair_count + 1, np.int32)
-    w = np.empty(nl.pair_count + 1)
-    fw = np.empty(nl.pair_count + 1)
+    # the fill writes the pairs in their candidates' slots (fill_candidates_body)
+    rows_out = np.empty((n, 2), np.int64)
+    j = np.empty(c.j.shape[0], np.int32)
+    w = np.empty(c.j.shape[0] if vl.kernel_values else 0)
+    fw = np.empty(c.j.shape[0])
     C, active, L = np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3, 3))
     cs = sound_speeds(model, np.float64)
     R, B, A = np.zeros((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 5))
     acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
     kern = KERNEL_IDS[s.kernel]
     rows = [
-        ("count the pairs among the candidates",
-         lambda: _cpu.count_from_candidates(st.x, c.start, c.j, 2 * h, counts)),
-        ("fill the pairs (W, grad W)",
-         lambda: _cpu.fill_from_candidates(st.x, c.start, c.j, 2 * h, h, kern, vl.kernel_values, nl.start, j, w, fw)),
+        ("fill the pairs (F, and W if needed)",
+         lambda: _cpu.fill_from_candidates(st.x, c.rows, c.j, 2 * h, h, kern, vl.kernel_values, rows_out, j, w,
+                                           fw)),
         ("gradient pass (M, its inverse, L)",
-         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, s.kernel_correction,
+         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.rows, nl.j, nl.fw, s.kernel_correction,
                                s.correction_det_min, s.correction_min_singular, C, active, L)),
         ("gradient pass without correction",
-         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, False,
+         lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.rows, nl.j, nl.fw, False,
                                s.correction_det_min, s.correction_min_singular, C, active, L)),
     ]
     for name, fn in rows:
         print(f"{name:<40} {_best_ms(fn, args.reps):7.1f} ms")
-    _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.start, nl.j, nl.fw, s.kernel_correction, s.correction_det_min,
+    _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.rows, nl.j, nl.fw, s.kernel_correction, s.correction_det_min,
                   s.correction_min_singular, C, active, L)
     print(f"{'  (particles with the full inverse)':<40} {100 * active.mean():7.1f} %")
-    force = _best_ms(lambda: _cpu.forces(st.x, st.v, model.mass, st.rho, cs, h, st.sig, R, nl.start, nl.j, nl.w,
+    force = _best_ms(lambda: _cpu.forces(st.x, st.v, model.mass, st.rho, cs, h, st.sig, R, nl.rows, nl.j, nl.w,
                                          nl.fw, C, s.kernel_correction, s.av_alpha, s.av_beta, 0, model.w_dp, acc,
                                          pav, pas, B, A, nl.band), args.reps)
     print(f"{'force pass (half pairs)':<40} {force:7.1f} ms")

@@ -90,8 +90,8 @@ def strain_operator(x: np.ndarray, volumes: np.ndarray, spacing_mm: float,
         xa, owner = _with_periodic_ghosts(x, periodic_box, 2.0 * h * 1.0001)
         va = vol[owner]
     nl = build_neighbours(xa, h, kern)
-    counts = np.diff(nl.start)[:n]  # rows of the real particles only (they come first)
-    npair = int(nl.start[n])
+    counts = nl.counts[:n]  # rows of the real particles only (they come first; a compact list)
+    npair = int(nl.rows[n - 1, 1]) if n else 0
     pi = np.repeat(np.arange(n, dtype=np.int64), counts)
     gw = np.asarray(nl.gradients(xa)[:npair], dtype=np.float64)
     pj_local = nl.j[:npair].astype(np.int64)
@@ -100,18 +100,18 @@ def strain_operator(x: np.ndarray, volumes: np.ndarray, spacing_mm: float,
     if settings.kernel_correction and settings.correction_order == 2:
         A3 = np.zeros((xa.shape[0], 3, 9))
         active = np.zeros(xa.shape[0])
-        _cpu.gradient2(xa, np.zeros_like(xa), va, rho, nl.start, nl.j, nl.fw, h, settings.correction_det_min,
+        _cpu.gradient2(xa, np.zeros_like(xa), va, rho, nl.rows, nl.j, nl.fw, h, settings.correction_det_min,
                        settings.correction_min_singular, settings.correction_min_pivot, A3, active,
                        np.empty((xa.shape[0], 3, 3)))
         g = np.empty((nl.j.shape[0], 3))
-        _cpu.pair_vectors2(xa, nl.start, nl.j, nl.fw, h, A3, n, g)  # g_ij = psi A3_i P(d)
+        _cpu.pair_vectors2(xa, nl.rows, nl.j, nl.fw, h, A3, n, g)  # g_ij = psi A3_i P(d)
         c = g[:npair]
         singular = active[:n] == 0
         second_order = active[:n] == 2
     elif settings.kernel_correction:
         C = np.zeros((xa.shape[0], 3, 3))
         active = np.zeros(xa.shape[0], dtype=np.int64)
-        _cpu.correction_matrices(xa, va, rho, nl.start, nl.j, nl.fw, settings.correction_det_min,
+        _cpu.correction_matrices(xa, va, rho, nl.rows, nl.j, nl.fw, settings.correction_det_min,
                                  settings.correction_min_singular, C, active)
         c = np.einsum("pab,pb->pa", C[pi], gw)
         singular = active[:n] == 0

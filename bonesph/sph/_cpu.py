@@ -33,7 +33,6 @@ kernel_dwdr = _F.kernel_dwdr
 correction_inverse = _F.correction_inverse
 count_body = _F.count_body
 fill_body = _F.fill_body
-count_candidates_body = _F.count_candidates_body
 fill_candidates_body = _F.fill_candidates_body
 correction_body = _F.correction_body
 velocity_gradient_body = _F.velocity_gradient_body
@@ -135,50 +134,42 @@ def count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
 
 
 @_TwoWay
-def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, start, jlist, w, fw):
-    """Neighbour indices, W and the gradient factor F_ij of every particle (CSR rows)."""
+def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, rows, jlist, w, fw):
+    """Neighbour indices, W and the gradient factor F_ij of every particle (compact rows)."""
     r2max = radius * radius
     for i in nb.prange(x.shape[0]):
-        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, fw)
+        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw)
 
 
 @_TwoWay
-def count_from_candidates(x, cstart, cj, radius, counts):
-    """Candidates (Verlet list) within ``radius`` now, per particle."""
+def fill_from_candidates(x, crows, cj, radius, h, kernel, with_w, rows, jlist, w, fw):
+    """The current pairs with the gradient factor (and W when with_w), from the candidates,
+    in the candidates' slots; sets rows (fill_candidates_body)."""
     r2max = radius * radius
     for i in nb.prange(x.shape[0]):
-        counts[i] = count_candidates_body(i, x, cstart, cj, r2max)
+        fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw)
 
 
 @_TwoWay
-def fill_from_candidates(x, cstart, cj, radius, h, kernel, with_w, start, jlist, w, fw):
-    """The current pairs with the gradient factor (and W when with_w), from the candidates
-    (jlist, w, fw with one spare slot past the rows: fill_candidates_body)."""
-    r2max = radius * radius
-    for i in nb.prange(x.shape[0]):
-        fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, with_w, start, jlist, w, fw)
-
-
-@_TwoWay
-def correction_matrices(x, m, rho, start, jlist, fw, det_min, s_min, C, active):
+def correction_matrices(x, m, rho, rows, jlist, fw, det_min, s_min, C, active):
     """Kernel-gradient correction C_i of every particle (see particle_loops.correction_body)."""
     for i in nb.prange(x.shape[0]):
         Mt = np.empty((3, 3))
         out = np.empty((3, 3))
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
-        correction_body(i, x, m, rho, start, jlist, fw, det_min, s_min, C, active, Mt, out, S, Q)
+        correction_body(i, x, m, rho, rows, jlist, fw, det_min, s_min, C, active, Mt, out, S, Q)
 
 
 @_TwoWay
-def velocity_gradient(x, v, m, rho, start, jlist, fw, C, use_correction, L):
+def velocity_gradient(x, v, m, rho, rows, jlist, fw, C, use_correction, L):
     """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij [1/s] of every particle."""
     for i in nb.prange(x.shape[0]):
-        velocity_gradient_body(i, x, v, m, rho, start, jlist, fw, C, use_correction, L)
+        velocity_gradient_body(i, x, v, m, rho, rows, jlist, fw, C, use_correction, L)
 
 
 @_TwoWay
-def gradient(x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L):
+def gradient(x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L):
     """Correction matrices and (corrected) velocity gradients in one pass (gradient_body),
     over blocks of 64 particles (the four scratch matrices allocated once a block)."""
     n = x.shape[0]
@@ -189,22 +180,22 @@ def gradient(x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, 
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
         for i in range(64 * blk, min(64 * blk + 64, n)):
-            gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out,
+            gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out,
                           S, Q)
 
 
-def _forces_full(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+def _forces_full(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                  w_dp, acc, power_av, power_as, B):
     """Full rows: B per particle, then forces_body (compiled serial, and parallel for
     neighbour lists whose index band is too wide for the half-pair loop)."""
     for i in nb.prange(x.shape[0]):
         stress_term_body(i, sig, C, rho, use_correction, B)
     for i in nb.prange(x.shape[0]):
-        forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                     power_av, power_as)
 
 
-def _forces_half(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                  w_dp, acc, power_av, power_as, B, A, nchunk):
     """Each pair once (forces_half_body), on all cores, into one float64 accumulator A (n, 5).
 
@@ -224,7 +215,7 @@ def _forces_half(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_c
         for k in nb.prange((nchunk - colour + 1) // 2):
             t = 2 * k + colour
             for i in range(t * size, min(t * size + size, n)):
-                forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n,
+                forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n,
                                  w_dp, A)
     for i in nb.prange(n):
         acc[i, 0] = A[i, 0]
@@ -235,17 +226,17 @@ def _forces_half(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_c
 
 
 @nb.njit(parallel=True, cache=True)
-def forward_band(start, jlist):
+def forward_band(rows, jlist):
     """max over the pairs of j - i (0 for none): how far past its own index a particle's
     neighbours reach."""
-    n = start.shape[0] - 1
+    n = rows.shape[0]
     nblock = 64
     size = (n + nblock - 1) // nblock
     best = np.zeros(nblock, dtype=np.int64)
     for blk in nb.prange(nblock):
         b = 0
         for i in range(blk * size, min(blk * size + size, n)):
-            for p in range(start[i], start[i + 1]):
+            for p in range(rows[i, 0], rows[i, 1]):
                 b = max(b, jlist[p] - i)
         best[blk] = b
     return best.max()
@@ -265,7 +256,7 @@ class _Forces:
     order. A list whose index band leaves fewer than two chunks (particles not ordered in
     space) runs full rows in parallel.
 
-    Call: forces(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_correction,
+    Call: forces(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction,
     av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1),
     with B (n, 3, 3) and A (n, 5) float64 reusable work arrays (made when None) and band
     the list's forward_band when known (a Verlet list's candidates bound it).
@@ -282,16 +273,16 @@ class _Forces:
         """Chunks of the half-pair loop for n particles and an index band (< 2: full rows)."""
         return min(MAX_FORCE_CHUNKS, n // max(int(band), 1))
 
-    def __call__(self, x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_correction, av_alpha, av_beta,
+    def __call__(self, x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta,
                  as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1):
         n = x.shape[0]
         if B is None:
             B = np.empty((n, 3, 3), dtype=sig.dtype)
-        args = (x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+        args = (x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                 w_dp, acc, power_av, power_as, B)
         if n < SERIAL_BELOW:
             return self.serial(*args)
-        nchunk = self.chunks(n, forward_band(start, jlist) if band < 0 else band)
+        nchunk = self.chunks(n, forward_band(rows, jlist) if band < 0 else band)
         if nchunk < 2:
             return self.full_parallel(*args)
         if A is None or A.shape[0] != n:
@@ -309,7 +300,7 @@ def _heavy(fn):
 
 
 @_heavy
-def gradient2(x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L):
+def gradient2(x, v, m, rho, rows, jlist, fw, h, det_min, s_min, piv_min, A3, active, L):
     """Second-order correction rows A3 and corrected velocity gradients (gradient2_body).
     Over blocks of 64 particles, so the eleven scratch arrays are allocated once a block,
     not once a particle."""
@@ -328,20 +319,20 @@ def gradient2(x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, ac
         S = np.empty((3, 3))
         Q = np.empty((3, 3))
         for i in range(64 * blk, min(64 * blk + 64, n)):
-            gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
+            gradient2_body(i, x, v, m, rho, rows, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
                            Am, T, P, Lf, sc, z, out9, Mt, out, S, Q)
 
 
 @_TwoWay
-def pair_vectors2(x, start, jlist, fw, h, A3, n_rows, g):
+def pair_vectors2(x, rows, jlist, fw, h, A3, n_rows, g):
     """Second-order pair vectors g_ij of the first n_rows particles (pair_vectors2_body)."""
     for i in nb.prange(n_rows):
         P = np.empty(9)
-        pair_vectors2_body(i, x, start, jlist, fw, h, A3, g, P)
+        pair_vectors2_body(i, x, rows, jlist, fw, h, A3, g, P)
 
 
 @_heavy
-def forces2(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
+def forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
             power_av, power_as, S2=None):
     """Accelerations with the second-order correction: S2 = sigma A3 / rho^2 per particle
     (into ``S2`` (n, 3, 9) when given), then the pair sums (forces2_body), over blocks of
@@ -355,7 +346,7 @@ def forces2(x, v, m, rho, c_sound, h, sig, R, start, jlist, w, fw, A3, av_alpha,
     for blk in nb.prange(nblock):
         P = np.empty(9)
         for i in range(64 * blk, min(64 * blk + 64, n)):
-            forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp,
+            forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp,
                          acc, power_av, power_as, P)
 
 
@@ -370,10 +361,10 @@ def artificial_stress(sig, rho, eps, R):
 
 
 @_TwoWay
-def xsph_correction(v, m, rho, start, jlist, w, eps, dv):
+def xsph_correction(v, m, rho, rows, jlist, w, eps, dv):
     """XSPH velocity correction of every particle [mm/s]."""
     for i in nb.prange(v.shape[0]):
-        xsph_body(i, v, m, rho, start, jlist, w, eps, dv)
+        xsph_body(i, v, m, rho, rows, jlist, w, eps, dv)
 
 
 @_TwoWay

@@ -70,21 +70,21 @@ def k_count(x, lo, cell_size, ncell, order, cell_start, r2max, counts):
 
 
 @cuda.jit
-def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, fw):
+def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, fw)
+        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw)
 
 
 @cuda.jit
-def k_gradient(x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L):
+def k_gradient(x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L):
     i = cuda.grid(1)
     if i < x.shape[0]:
         Mt = cuda.local.array((3, 3), float64)
         out = cuda.local.array((3, 3), float64)
         S = cuda.local.array((3, 3), float64)
         Q = cuda.local.array((3, 3), float64)
-        gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q)
+        gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q)
 
 
 @cuda.jit
@@ -95,16 +95,16 @@ def k_stress_term(sig, C, rho, use_correction, B):
 
 
 @cuda.jit
-def k_forces(x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+def k_forces(x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
              power_as):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                     power_av, power_as)
 
 
 @cuda.jit
-def k_gradient2(x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L):
+def k_gradient2(x, v, m, rho, rows, jlist, fw, h, det_min, s_min, piv_min, A3, active, L):
     i = cuda.grid(1)
     if i < x.shape[0]:
         Am = cuda.local.array((9, 9), float64)
@@ -118,7 +118,7 @@ def k_gradient2(x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, 
         out = cuda.local.array((3, 3), float64)
         S = cuda.local.array((3, 3), float64)
         Q = cuda.local.array((3, 3), float64)
-        gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
+        gradient2_body(i, x, v, m, rho, rows, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
                        Am, T, P, Lf, sc, z, out9, Mt, out, S, Q)
 
 
@@ -130,12 +130,12 @@ def k_stress_term2(sig, A3, rho, S2):
 
 
 @cuda.jit
-def k_forces2(x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+def k_forces2(x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
               power_as):
     i = cuda.grid(1)
     if i < x.shape[0]:
         P = cuda.local.array(9, float64)
-        forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                      power_av, power_as, P)
 
 

@@ -108,18 +108,19 @@ class GpuSolver:
         c = nb_counts.copy_to_host()
         if c.max(initial=0) > 200:
             raise SolverError(f"neighbour overflow on the GPU: {int(c.max())} neighbours (limit 200)")
-        start_h = np.zeros(n + 1, np.int64)
-        np.cumsum(c, out=start_h[1:])
-        npairs = int(start_h[-1])
-        start = cuda.to_device(start_h)
+        from bonesph.sph.neighbours import compact_rows
+
+        rows_h = compact_rows(c)
+        npairs = int(rows_h[-1, 1]) if n else 0
+        rows = cuda.to_device(rows_h)
         jlist = cuda.device_array(max(npairs, 1), np.int32)
         w = cuda.device_array(max(npairs, 1))
         fw = cuda.device_array(max(npairs, 1))
         from bonesph.sph.kernels import KERNEL_IDS
 
         k.k_fill[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, h,
-                                KERNEL_IDS[self.m.settings.kernel], start, jlist, w, fw)
-        return start, jlist, w, fw, npairs
+                                KERNEL_IDS[self.m.settings.kernel], rows, jlist, w, fw)
+        return rows, jlist, w, fw, npairs
 
     # ------------------------------------------------------------------ one step
     def stable_dt(self) -> float:
@@ -148,15 +149,15 @@ class GpuSolver:
         if lo.indenter is not None:
             st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
             st.indenter_offset_mm += dt * st.indenter_speed
-        start, jlist, w, fw, npairs = self._neighbours()
+        rows, jlist, w, fw, npairs = self._neighbours()
         self.last_pairs = npairs
         # velocity gradient, density, stress
         if self.second_order:
-            k.k_gradient2[bl, k.THREADS](self.x, self.v, self.mass, self.rho, start, jlist, fw, m.h,
+            k.k_gradient2[bl, k.THREADS](self.x, self.v, self.mass, self.rho, rows, jlist, fw, m.h,
                                          s.correction_det_min, s.correction_min_singular, s.correction_min_pivot,
                                          self.C, self.active, self.L)
         else:
-            k.k_gradient[bl, k.THREADS](self.x, self.v, self.mass, self.rho, start, jlist, fw, s.kernel_correction,
+            k.k_gradient[bl, k.THREADS](self.x, self.v, self.mass, self.rho, rows, jlist, fw, s.kernel_correction,
                                         s.correction_det_min, s.correction_min_singular, self.C, self.active, self.L)
         k.k_split_l[bl, k.THREADS](self.L, self.D, self.W, self.sig, self.mass, self.rho, dt, self.p0)
         p0 = float(k.device_sum(self.p0))
@@ -174,11 +175,11 @@ class GpuSolver:
         if self.second_order:
             k.k_stress_term2[bl, k.THREADS](self.sig, self.C, self.rho, self.B)
             k.k_forces2[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R,
-                                       start, jlist, w, fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav,
+                                       rows, jlist, w, fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav,
                                        self.pas)
         else:
             k.k_stress_term[bl, k.THREADS](self.sig, self.C, self.rho, s.kernel_correction, self.B)
-            k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R, start,
+            k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R, rows,
                                       jlist, w, fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas)
         e["viscous_dissipation"] += float(k.device_sum(self.pav)) * dt
         e["artificial_stress_work"] += float(k.device_sum(self.pas)) * dt

@@ -3,18 +3,22 @@ the kernel support, with each pair's kernel value and gradient factor computed o
 
 Layout of a :class:`NeighbourList` (full list: every pair appears as i->j and j->i):
 
-- ``start`` (n + 1,) int64: the neighbours of i are ``j[start[i]:start[i+1]]``;
-- ``j`` (npairs,) int32;
-- ``w`` (npairs,) W(r_ij) [1/mm^3];
-- ``fw`` (npairs,) the gradient factor F_ij = (dW/dr)/r_ij [1/mm^5], so that
+- ``rows`` (n, 2) int64: the neighbours of i are ``j[rows[i, 0]:rows[i, 1]]``. A list
+  from the cell list is compact (rows[i, 1] == rows[i + 1, 0]); one from Verlet
+  candidates keeps each row where its candidates are and leaves gaps, so it is filled in
+  one pass without counting the pairs first (:class:`VerletLists`);
+- ``j`` (slots,) int32;
+- ``w`` (slots,) W(r_ij) [1/mm^3]; empty for Verlet lists made without kernel values
+  (only the artificial stress and XSPH read W);
+- ``fw`` (slots,) the gradient factor F_ij = (dW/dr)/r_ij [1/mm^5], so that
   grad_i W_ij = F_ij (x_i - x_j) at the positions the list was made for.
 
 The pair loops form grad_i W_ij from F_ij and the positions they read anyway: storing
-the factor instead of the vector cuts the pair data written every step from 36 to 20
-bytes and that read by the gradient pass from 28 to 12 (the gradient pass went from
-14.6 to 9.3 ms at 100,000 particles, two threads), and the vector formed is the same
-product, so the same bits. :meth:`NeighbourList.gradients` gives the vectors to code
-that wants them stored.
+the factor instead of the vector cuts the pair data written every step from 36 to 12
+bytes (without W) and that read by the gradient pass from 28 to 12; on one thread at
+100,000 particles the gradient pass without correction went from 20.5 to 13 ms, and the
+vector formed is the same product, so the same bits. :meth:`NeighbourList.gradients`
+gives the vectors to code that wants them stored.
 
 The cell edge equals the support radius 2h, so the 27 cells around a particle's cell hold
 all its neighbours. :func:`neighbours_reference` (scipy's k-d tree) is the independent
@@ -27,14 +31,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NeighbourList", "build_neighbours", "neighbours_reference", "VerletLists"]
+__all__ = ["NeighbourList", "build_neighbours", "neighbours_reference", "VerletLists", "compact_rows"]
+
+
+def compact_rows(counts: np.ndarray) -> np.ndarray:
+    """Rows (n, 2) of a compact list with ``counts[i]`` pairs in row i."""
+    rows = np.zeros((counts.shape[0], 2), dtype=np.int64)
+    np.cumsum(counts, out=rows[:, 1])
+    rows[1:, 0] = rows[:-1, 1]
+    return rows
 
 
 @dataclass(frozen=True, eq=False)
 class NeighbourList:
     """All pairs within the support, CSR by particle (see module docstring)."""
 
-    start: np.ndarray
+    rows: np.ndarray
     j: np.ndarray
     w: np.ndarray
     fw: np.ndarray
@@ -43,15 +55,31 @@ class NeighbourList:
     band: int = -1
 
     @property
+    def counts(self) -> np.ndarray:
+        """Pairs in each row, (n,)."""
+        return self.rows[:, 1] - self.rows[:, 0]
+
+    @property
     def pair_count(self) -> int:
         """Directed pairs (each unordered pair counts twice)."""
-        return int(self.j.shape[0])
+        return int(self.counts.sum())
+
+    def row(self, i: int) -> np.ndarray:
+        """The neighbours of particle i."""
+        return self.j[self.rows[i, 0]:self.rows[i, 1]]
 
     def gradients(self, x: np.ndarray) -> np.ndarray:
-        """grad_i W_ij = F_ij (x_i - x_j) of every pair, (npairs, 3) [1/mm^4], with ``x``
-        the positions the list was made for (the pair loops form the same products)."""
-        i = np.repeat(np.arange(self.start.shape[0] - 1), np.diff(self.start))
-        return self.fw[:, None] * (x[i] - x[self.j])
+        """grad_i W_ij = F_ij (x_i - x_j) of every slot of ``j``, (len(j), 3) [1/mm^4],
+        with ``x`` the positions the list was made for (the pair loops form the same
+        products); slots in a row's gap hold nothing meaningful."""
+        n = self.rows.shape[0]
+        if n and self.rows[0, 0] == 0 and np.array_equal(self.rows[1:, 0], self.rows[:-1, 1]):
+            owner = np.repeat(np.arange(n), self.counts)  # compact
+        else:
+            owner = np.zeros(self.j.shape[0], dtype=np.int64)
+            for i, (a, b) in enumerate(self.rows):
+                owner[a:b] = i
+        return self.fw[:, None] * (x[owner] - x[self.j])
 
 
 def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,
@@ -88,14 +116,13 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
         i = int(counts.argmax())
         raise RuntimeError(f"neighbour overflow: particle {i} at {x[i].tolist()} mm has {worst} neighbours "
                            f"(limit {max_per_particle}); particles have collapsed or h is too large")
-    start = np.zeros(x.shape[0] + 1, dtype=np.int64)
-    np.cumsum(counts, out=start[1:])
-    npairs = int(start[-1])
+    rows = compact_rows(counts)
+    npairs = int(rows[-1, 1]) if rows.shape[0] else 0
     j = np.empty(npairs, dtype=np.int32)
     w = np.empty(npairs, dtype=x.dtype)
     fw = np.empty(npairs, dtype=x.dtype)
-    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, start, j, w, fw)
-    return NeighbourList(start=start, j=j, w=w, fw=fw)
+    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, rows, j, w, fw)
+    return NeighbourList(rows=rows, j=j, w=w, fw=fw)
 
 
 def neighbours_reference(x: np.ndarray, h: float) -> list[set[int]]:
@@ -133,8 +160,7 @@ class VerletLists:
         self.x_ref = None
         self.candidates = None
         self.rebuilds = 0
-        self._buf = None  # pair buffers reused step to step (no fresh pages every step)
-        self._rows = None  # counts and row starts, likewise
+        self._buf = None  # rows and pair buffers reused step to step (no fresh pages every step)
         self.band = -1  # forward_band of the candidates: bounds that of every list made from them
 
     def update(self, x: np.ndarray) -> NeighbourList:
@@ -147,22 +173,18 @@ class VerletLists:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
                                                max_per_particle=400)
             self.x_ref = x.astype(np.float64)
-            self.band = int(_cpu.forward_band(self.candidates.start, self.candidates.j))
+            self.band = int(_cpu.forward_band(self.candidates.rows, self.candidates.j))
             self.rebuilds += 1
         c = self.candidates
         n = x.shape[0]
-        if self._rows is None or self._rows[0].shape[0] != n:
-            self._rows = (np.empty(n, dtype=np.int64), np.zeros(n + 1, dtype=np.int64))
-        counts, start = self._rows
-        radius = 2.0 * self.h
-        _cpu.count_from_candidates(x, c.start, c.j, radius, counts)
-        np.cumsum(counts, out=start[1:])
-        npairs = int(start[-1])
-        if self._buf is None or self._buf[0].shape[0] < npairs + 1 or self._buf[1].dtype != x.dtype:
-            cap = int(npairs * 1.2) + 16
-            self._buf = (np.empty(cap, dtype=np.int32), np.empty(cap if self.kernel_values else 0, dtype=x.dtype),
-                         np.empty(cap, dtype=x.dtype))
-        # one spare slot past the rows (fill_candidates_body writes the overflow there)
-        j, w, fw = (b[:npairs + 1] for b in self._buf)
-        _cpu.fill_from_candidates(x, c.start, c.j, radius, self.h, self.kernel, self.kernel_values, start, j, w, fw)
-        return NeighbourList(start=start, j=j[:npairs], w=w[:npairs], fw=fw[:npairs], band=self.band)
+        ncand = c.j.shape[0]
+        # the pairs go in their candidates' slots: arrays as long as the candidates'
+        if self._buf is None or self._buf[1].shape[0] < ncand or self._buf[1].dtype != x.dtype \
+                or self._buf[0].shape[0] != n:
+            cap = int(ncand * 1.2) + 16
+            self._buf = (np.empty((n, 2), dtype=np.int64), np.empty(cap, dtype=np.int32),
+                         np.empty(cap if self.kernel_values else 0, dtype=x.dtype), np.empty(cap, dtype=x.dtype))
+        rows, j, w, fw = self._buf
+        _cpu.fill_from_candidates(x, c.rows, c.j, 2.0 * self.h, self.h, self.kernel, self.kernel_values, rows, j, w,
+                                  fw)
+        return NeighbourList(rows=rows, j=j[:ncand], w=w[:ncand], fw=fw[:ncand], band=self.band)

@@ -28,7 +28,7 @@ import math
 from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, moment_rows9, monaghan_viscosity
 
-__all__ = ["cell_coords", "count_body", "fill_body", "count_candidates_body", "fill_candidates_body",
+__all__ = ["cell_coords", "count_body", "fill_body", "fill_candidates_body",
            "pair_gradient", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis",
            "gradient2_body",
@@ -73,11 +73,11 @@ def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
     return c
 
 
-def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, start, jlist, w, fw):
+def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw):
     """Neighbours of i with W and the gradient factor F_ij = (dW/dr)/r (grad_i W_ij =
-    F_ij (x_i - x_j)), into its CSR row."""
+    F_ij (x_i - x_j)), into its row from rows[i, 0] (counted by count_body)."""
     cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
-    p_out = start[i]
+    p_out = rows[i, 0]
     for dz in range(-1, 2):
         z = cz + dz
         if z < 0 or z >= ncell[2]:
@@ -106,52 +106,39 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, s
                     p_out += 1
 
 
-def count_candidates_body(i, x, cstart, cj, r2max):
-    """Number of candidates of i (a Verlet list) that lie within the support now."""
-    c = 0
-    for p in range(cstart[i], cstart[i + 1]):
-        j = cj[p]
-        d0 = x[i, 0] - x[j, 0]
-        d1 = x[i, 1] - x[j, 1]
-        d2 = x[i, 2] - x[j, 2]
-        if d0 * d0 + d1 * d1 + d2 * d2 < r2max:
-            c += 1
-    return c
-
-
-def fill_candidates_body(i, x, cstart, cj, r2max, h, kernel, with_w, start, jlist, w, fw):
-    """The candidates of i within the support, with the gradient factor F_ij and, when
-    ``with_w``, W_ij, into its CSR row (only the artificial stress and XSPH read W; without
-    them ``w`` is not written, which saves 8 of the 20 bytes a pair).
+def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw):
+    """The candidates of i (a Verlet list: row crows[i] of cj) within the support, with
+    the gradient factor F_ij and, when ``with_w``, W_ij, into the same slots of the pair
+    arrays: the row starts where its candidates start, and rows[i] = (start, end) is set
+    here. No pass counts the pairs first; the rows keep gaps (a quarter of the
+    candidates lie beyond the support) that no loop reads. Only the artificial stress and
+    XSPH read W; without them ``w`` is not written (8 of the 20 bytes a pair).
 
     Without branches on the distance: every candidate is evaluated (kernel_pair is 0
     beyond the support) and written at the row's next free slot, which advances only for
-    a candidate inside; once the row is full (count_candidates_body counted it) the rest
-    go to the last slot of the arrays, which lies past every row (``jlist``, ``w``, ``fw``
-    hold npairs + 1 entries; concurrent rows may all write it, nothing reads it). A
-    quarter of the candidates lie beyond the support, and the branch on each was the
-    loop's largest cost (31 against 25 ms per 100,000 particles, one thread)."""
+    a candidate inside, so a candidate's values land at its own slot or before it,
+    never past the row. The branch on each candidate was the loop's largest cost (31
+    against 25 ms per 100,000 particles, one thread)."""
     inv_h = 1.0 / h
-    p_out = start[i]
-    end = start[i + 1]
-    spare = jlist.shape[0] - 1
+    p_out = crows[i, 0]
     # x_i in locals: the row's stores might alias x, so x[i] would be reloaded per candidate
     xi0 = x[i, 0]
     xi1 = x[i, 1]
     xi2 = x[i, 2]
-    for p in range(cstart[i], cstart[i + 1]):
+    for p in range(crows[i, 0], crows[i, 1]):
         j = cj[p]
         d0 = xi0 - x[j, 0]
         d1 = xi1 - x[j, 1]
         d2 = xi2 - x[j, 2]
         r2 = d0 * d0 + d1 * d1 + d2 * d2
         wv, f = kernel_pair(kernel, math.sqrt(r2), inv_h)
-        k = p_out if p_out < end else spare
-        jlist[k] = j
-        fw[k] = f
+        jlist[p_out] = j
+        fw[p_out] = f
         if with_w:  # the same for every pair of a run: predicted
-            w[k] = wv
+            w[p_out] = wv
         p_out += 1 if r2 < r2max else 0
+    rows[i, 0] = crows[i, 0]
+    rows[i, 1] = p_out
 
 
 def pair_gradient(i, j, p, x, fw):
@@ -161,12 +148,12 @@ def pair_gradient(i, j, p, x, fw):
     return f * (x[i, 0] - x[j, 0]), f * (x[i, 1] - x[j, 1]), f * (x[i, 2] - x[j, 2])
 
 
-def correction_body(i, x, m, rho, start, jlist, fw, det_min, s_min, C, active, Mt, out, S, Q):
+def correction_body(i, x, m, rho, rows, jlist, fw, det_min, s_min, C, active, Mt, out, S, Q):
     """C_i (pseudo-inverse where M_i is singular); active[i] = 1 for a full inverse."""
     for a in range(3):
         for b in range(3):
             Mt[a, b] = 0.0 * x[i, 0]
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         vj = m[j] / rho[i]
         g = pair_gradient(i, j, p, x, fw)
@@ -180,13 +167,13 @@ def correction_body(i, x, m, rho, start, jlist, fw, det_min, s_min, C, active, M
             C[i, a, b] = out[a, b]
 
 
-def velocity_gradient_body(i, x, v, m, rho, start, jlist, fw, C, use_correction, L):
+def velocity_gradient_body(i, x, v, m, rho, rows, jlist, fw, C, use_correction, L):
     """L_i = 1/rho_i sum_j m_j (v_j - v_i) (x) C_i grad_i W_ij [1/s]."""
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
     vi0 = v[i, 0]
     vi1 = v[i, 1]
     vi2 = v[i, 2]
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         f = m[j] / rho[i]
         g0, g1, g2 = pair_gradient(i, j, p, x, fw)
@@ -220,7 +207,7 @@ def velocity_gradient_body(i, x, v, m, rho, start, jlist, fw, C, use_correction,
     L[i, 2, 2] = l22
 
 
-def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q):
+def gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L, Mt, out, S, Q):
     """Correction matrix and corrected velocity gradient of particle i in one neighbour pass.
 
     C_i depends only on i's own neighbourhood, and the corrected gradient is the raw one
@@ -241,7 +228,7 @@ def gradient_body(i, x, v, m, rho, start, jlist, fw, use_correction, det_min, s_
     xi0 = x[i, 0]
     xi1 = x[i, 1]
     xi2 = x[i, 2]
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         c = m[j] / rho[i] * fw[p]
         q0 = xi0 - x[j, 0]
@@ -386,7 +373,7 @@ def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_
     return t0, t1, t2, dav, das
 
 
-def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                 power_av, power_as):
     """Acceleration of particle i [mm/s^2] over its full neighbour row:
     a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij (pair_force);
@@ -398,7 +385,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha
     pav = 0.0 * x[i, 0]
     pas = 0.0 * x[i, 0]
     bi = own_stress_term(i, B)
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
                                           as_n, w_dp)
@@ -414,7 +401,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha
     power_as[i] = pas
 
 
-def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P):
+def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P):
     """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
     particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
     pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P
@@ -428,7 +415,7 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, start, jlist, w, fw, av_
     pas = 0.0
     mi = m[i]
     bi = own_stress_term(i, B)
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         if j < i:
             continue
@@ -481,7 +468,7 @@ def pair_basis(i, j, p, x, fw, inv_h, P):
     return (g0 * d0 + g1 * d1 + g2 * d2) / r2
 
 
-def gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
+def gradient2_body(i, x, v, m, rho, rows, jlist, fw, h, det_min, s_min, piv_min, A3, active, L,
                    Am, T, P, Lf, sc, z, out9, Mt, out, S, Q):
     """Second-order corrected gradient of particle i (exact for quadratic fields).
 
@@ -502,7 +489,7 @@ def gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min
         for b in range(9):
             T[a, b] = 0.0 * x[i, 0]
     inv_h = 1.0 / h
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         f = m[j] / rho[i] * pair_basis(i, j, p, x, fw, inv_h, P)
         for a in range(9):
@@ -544,13 +531,13 @@ def gradient2_body(i, x, v, m, rho, start, jlist, fw, h, det_min, s_min, piv_min
             L[i, a, b] = s
 
 
-def pair_vectors2_body(i, x, start, jlist, fw, h, A3, g, P):
+def pair_vectors2_body(i, x, rows, jlist, fw, h, A3, g, P):
     """g_ij = psi_ij A3_i P(d) for every neighbour j of particle i: the pair vectors of the
     second-order gradient, grad u_i = 1/rho_i sum_j m_j (u_j - u_i) (x) g_ij (gradient2_body
     forms the same sum without storing them; the static operator of bonesph stiffness
     needs them one by one)."""
     inv_h = 1.0 / h
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         psi = pair_basis(i, jlist[p], p, x, fw, inv_h, P)
         for a in range(3):
             t = 0.0 * x[i, 0]
@@ -567,7 +554,7 @@ def stress_term2_body(i, sig, A3, rho, S2):
             S2[i, a, k] = (sig[i, a, 0] * A3[i, 0, k] + sig[i, a, 1] * A3[i, 1, k] + sig[i, a, 2] * A3[i, 2, k]) * ri2
 
 
-def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                  power_av, power_as, P):
     """Acceleration of particle i with the second-order correction [mm/s^2]:
     a_i = sum_j m_j [sig_i g_ij / rho_i^2 - sig_j g_ji / rho_j^2 + stabilisation], the
@@ -580,7 +567,7 @@ def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, start, jlist, w, fw, av_alp
     pav = 0.0 * x[i, 0]
     pas = 0.0 * x[i, 0]
     inv_h = 1.0 / h
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         psi = pair_basis(i, j, p, x, fw, inv_h, P)
         t0 = 0.0 * x[i, 0]
@@ -731,12 +718,12 @@ def catch_body(i, x, v, acc, mass, lo, hi, ke, held):
         held[i] = 1.0
 
 
-def xsph_body(i, v, m, rho, start, jlist, w, eps, dv):
+def xsph_body(i, v, m, rho, rows, jlist, w, eps, dv):
     """XSPH velocity correction of particle i [mm/s]."""
     s0 = 0.0 * v[i, 0]
     s1 = 0.0 * v[i, 0]
     s2 = 0.0 * v[i, 0]
-    for p in range(start[i], start[i + 1]):
+    for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         f = eps * m[j] * w[p] / (0.5 * (rho[i] + rho[j]))
         s0 += f * (v[j, 0] - v[i, 0])
@@ -781,7 +768,7 @@ def family():
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr, k.kernel_pair,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse, pp.correction_inverse,
-            pp.moment_rows9, cell_coords, count_body, fill_body, count_candidates_body, fill_candidates_body,
+            pp.moment_rows9, cell_coords, count_body, fill_body, fill_candidates_body,
             pair_gradient, correction_body, velocity_gradient_body, gradient_body, stress_term_body,
             own_stress_term, pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis,
             pair_basis,

@@ -310,7 +310,7 @@ class _Work:
             # the positions have not moved since the last force evaluation: its pairs hold
             nl = st.cache.get("pairs") or _neighbours(m, st)
             dv = np.empty_like(st.v)
-            self.k.xsph_correction(st.v, m.mass, st.rho, nl.start, nl.j, nl.w, m.settings.xsph_eps, dv)
+            self.k.xsph_correction(st.v, m.mass, st.rho, nl.rows, nl.j, nl.w, m.settings.xsph_eps, dv)
             st.x += dt * (st.v + dv)
         else:
             self.k.drift(st.x, st.v, dt)
@@ -327,11 +327,11 @@ class _Work:
         L = _buffer(st, "L", (n, 3, 3), dt_)
         if _second_order(s):
             C = _buffer(st, "C2", (n, 3, 9), dt_)
-            self.k.gradient2(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.fw, m.h, s.correction_det_min,
+            self.k.gradient2(st.x, st.v, m.mass, st.rho, nl.rows, nl.j, nl.fw, m.h, s.correction_det_min,
                              s.correction_min_singular, s.correction_min_pivot, C, active, L)
         else:
             C = _buffer(st, "C", (n, 3, 3), dt_)
-            self.k.gradient(st.x, st.v, m.mass, st.rho, nl.start, nl.j, nl.fw, s.kernel_correction,
+            self.k.gradient(st.x, st.v, m.mass, st.rho, nl.rows, nl.j, nl.fw, s.kernel_correction,
                             s.correction_det_min, s.correction_min_singular, C, active, L)
         self._C = C
         D = _buffer(st, "D", (n, 3, 3), dt_)
@@ -356,14 +356,14 @@ class _Work:
         C = getattr(self, "_C", None)
         if C is None and _second_order(s):
             C = np.empty((n, 3, 9), st.x.dtype)
-            self.k.gradient2(st.x, np.zeros_like(st.v), m.mass, st.rho, nl.start, nl.j, nl.fw, m.h,
+            self.k.gradient2(st.x, np.zeros_like(st.v), m.mass, st.rho, nl.rows, nl.j, nl.fw, m.h,
                              s.correction_det_min, s.correction_min_singular, s.correction_min_pivot, C,
                              np.empty(n, st.x.dtype), np.empty((n, 3, 3), st.x.dtype))
         if C is None:
             C = np.empty((n, 3, 3), st.x.dtype)
             if s.kernel_correction:
                 active = np.empty(n, st.x.dtype)
-                self.k.correction_matrices(st.x, m.mass, st.rho, nl.start, nl.j, nl.fw, s.correction_det_min,
+                self.k.correction_matrices(st.x, m.mass, st.rho, nl.rows, nl.j, nl.fw, s.correction_det_min,
                                            s.correction_min_singular, C,
                                            active)
         dt_ = st.x.dtype
@@ -375,11 +375,11 @@ class _Work:
         c = sound_speeds(m, dt_)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
         if _second_order(s):
-            self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.fw, C,
+            self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.rows, nl.j, nl.w, nl.fw, C,
                            s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
                            _buffer(st, "S2", (n, 3, 9), dt_))
         else:
-            self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.start, nl.j, nl.w, nl.fw, C,
+            self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, nl.rows, nl.j, nl.w, nl.fw, C,
                           s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
                           _buffer(st, "B", (n, 3, 3), dt_), _buffer(st, "A", (n, 5), np.float64), nl.band)
         st.energy["viscous_dissipation"] += float(pav.sum(dtype=np.float64)) * dt

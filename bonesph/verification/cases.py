@@ -48,7 +48,7 @@ def kernel_case(quick: bool) -> list[CaseResult]:
         h = 1.2 * dx
         nl = build_neighbours(x, h, KERNEL_IDS[kind])
         w0 = kernel_reference(kind, np.zeros(1), h)[0][0]
-        s = (w0 + nl.w[nl.start[centre]:nl.start[centre + 1]].sum()) * dx**3
+        s = (w0 + nl.w[nl.rows[centre, 0]:nl.rows[centre, 1]].sum()) * dx**3
         # The lattice sum is a midpoint quadrature of int W dV = 1. At h = 1.2 dx (support
         # 2.4 dx) it is 0.1 % off for the cubic spline and 1.7 % for Wendland C2, whose
         # wider bell is sampled more coarsely; both errors fall fast with h/dx. Tolerance 2 %.
@@ -62,16 +62,16 @@ def kernel_case(quick: bool) -> list[CaseResult]:
     rho = np.ones(n)
     C = np.empty((n, 3, 3))
     active = np.empty(n)
-    _cpu.correction_matrices(xp, m, rho, nl.start, nl.j, nl.fw, 1e-3, 0.0, C, active)
+    _cpu.correction_matrices(xp, m, rho, nl.rows, nl.j, nl.fw, 1e-3, 0.0, C, active)
     A = np.array([[1.0, 2.0, 0.5], [0.3, -1.0, 2.0], [0.0, 0.4, 1.5]])
     L = np.empty((n, 3, 3))
-    _cpu.velocity_gradient(xp, xp @ A.T, m, rho, nl.start, nl.j, nl.fw, C, True, L)
+    _cpu.velocity_gradient(xp, xp @ A.T, m, rho, nl.rows, nl.j, nl.fw, C, True, L)
     err = float(np.abs(L - A).max() / np.abs(A).max())
     # Corrected gradient of a linear field is exact: only round-off remains.
     out.append(check("kernel_linear_gradient_corrected", err, 0.0, 1e-10,
                      "max |L - A| / |A| on a perturbed lattice, all particles incl. surfaces", absolute=True))
     ref = neighbours_reference(xp, h)
-    bad = sum(set(nl.j[nl.start[i]:nl.start[i + 1]].tolist()) != ref[i] for i in range(n))
+    bad = sum(set(nl.row(i).tolist()) != ref[i] for i in range(n))
     out.append(check("neighbours_vs_kdtree", bad, 0, 0, "particles whose neighbour sets differ", absolute=True))
     return out
 

@@ -66,12 +66,12 @@ def test_static_operator_is_the_solvers_force(correction, order):
     L = np.empty((n, 3, 3))
     if order == 2:
         C = np.empty((n, 3, 9))
-        _cpu.gradient2(x, u, mass, rho, nl.start, nl.j, nl.fw, h, settings.correction_det_min,
+        _cpu.gradient2(x, u, mass, rho, nl.rows, nl.j, nl.fw, h, settings.correction_det_min,
                        settings.correction_min_singular, settings.correction_min_pivot, C, active, L)
         assert (active == 2).mean() > 0.3  # the case must exercise the second-order branch
         assert (active < 2).any()  # ... and the first-order fallback
     else:
-        _cpu.gradient(x, u, mass, rho, nl.start, nl.j, nl.fw, correction, settings.correction_det_min,
+        _cpu.gradient(x, u, mass, rho, nl.rows, nl.j, nl.fw, correction, settings.correction_det_min,
                       settings.correction_min_singular, C, active, L)
     eps = 0.5 * (L + L.transpose(0, 2, 1))
     voigt = np.stack([eps[:, 0, 0], eps[:, 1, 1], eps[:, 2, 2], 2 * eps[:, 1, 2], 2 * eps[:, 0, 2],
@@ -84,10 +84,10 @@ def test_static_operator_is_the_solvers_force(correction, order):
     acc = np.empty((n, 3))
     zeros = np.zeros(n)
     if order == 2:
-        _cpu.forces2(x, np.zeros_like(x), mass, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nl.start, nl.j,
+        _cpu.forces2(x, np.zeros_like(x), mass, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nl.rows, nl.j,
                      nl.w, nl.fw, C, 0.0, 0.0, 0, 1.0, acc, zeros.copy(), zeros.copy())
     else:
-        _cpu.forces(x, np.zeros_like(x), mass, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nl.start, nl.j, nl.w,
+        _cpu.forces(x, np.zeros_like(x), mass, rho, np.ones(n), h, sig, np.zeros((n, 3, 3)), nl.rows, nl.j, nl.w,
                     nl.fw, C, correction, 0.0, 0.0, 0, 1.0, acc, zeros.copy(), zeros.copy())
     f_solver = (mass[:, None] * acc).ravel()
     f_static = -(K @ u.ravel())

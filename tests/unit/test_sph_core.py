@@ -52,10 +52,10 @@ def test_fused_gradient_equals_correction_then_gradient():
     rho = rng.uniform(0.9, 1.1, n)
     v = rng.standard_normal((n, 3))
     C1, L1, a1 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.correction_matrices(x, m, rho, nl.start, nl.j, nl.fw, 1e-3, 0.2, C1, a1)
-    _cpu.velocity_gradient(x, v, m, rho, nl.start, nl.j, nl.fw, C1, True, L1)
+    _cpu.correction_matrices(x, m, rho, nl.rows, nl.j, nl.fw, 1e-3, 0.2, C1, a1)
+    _cpu.velocity_gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, C1, True, L1)
     C2, L2, a2 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.fw, True, 1e-3, 0.2, C2, a2, L2)
+    _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C2, a2, L2)
     np.testing.assert_allclose(C2, C1, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(L2, L1, rtol=1e-10, atol=1e-10 * np.abs(L1).max())
 
@@ -78,14 +78,14 @@ def test_momentum_is_conserved_by_the_pair_forces(order):
     acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
     if order == 1:
         C = np.empty((n, 3, 3))
-        _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
-        _cpu.forces(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0,
+        _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
+        _cpu.forces(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0,
                     acc, pav, pas)
     else:
         A3 = np.empty((n, 3, 9))
-        _cpu.gradient2(x, v, m, rho, nl.start, nl.j, nl.fw, 0.12, 1e-3, 0.2, 1e-3, A3, act, L)
+        _cpu.gradient2(x, v, m, rho, nl.rows, nl.j, nl.fw, 0.12, 1e-3, 0.2, 1e-3, A3, act, L)
         assert (act == 2).any()
-        _cpu.forces2(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.fw, A3, 1.0, 0.5, 4, 1.0,
+        _cpu.forces2(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, A3, 1.0, 0.5, 4, 1.0,
                      acc, pav, pas)
     total = (m[:, None] * acc).sum(axis=0)
     scale = np.abs(m[:, None] * acc).sum()
@@ -117,16 +117,16 @@ def test_half_pair_forces_equal_full_rows():
     R = np.zeros((n, 3, 3))
     _cpu.artificial_stress(sig, rho, 0.3, R)
     C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
-    band = int(_cpu.forward_band(nl.start, nl.j))
-    i_of = np.repeat(np.arange(n), np.diff(nl.start))
+    _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
+    band = int(_cpu.forward_band(nl.rows, nl.j))
+    i_of = np.repeat(np.arange(n), nl.counts)
     assert band == int((nl.j - i_of).max())
     most = _cpu.forces.chunks(n, band)
     assert most >= 3
 
     def run(kind, nchunk=0):
         acc, pav, pas, B = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3, 3))
-        args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.start, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0, acc,
+        args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0, acc,
                 pav, pas, B)
         if kind == "serial":
             _cpu.forces.serial(*args)
@@ -173,9 +173,9 @@ def test_second_order_gradient_is_exact_for_quadratic_fields():
     v = x @ G.T + 0.5 * np.einsum("kab,na,nb->nk", H, x, x)
     exact = G[None] + np.einsum("kab,nb->nka", H, x)
     A3, act, L = np.empty((n, 3, 9)), np.empty(n), np.empty((n, 3, 3))
-    _cpu.gradient2(x, v, m, rho, nl.start, nl.j, nl.fw, h, 1e-3, 0.2, 1e-3, A3, act, L)
+    _cpu.gradient2(x, v, m, rho, nl.rows, nl.j, nl.fw, h, 1e-3, 0.2, 1e-3, A3, act, L)
     C, act1, L1 = np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3, 3))
-    _cpu.gradient(x, v, m, rho, nl.start, nl.j, nl.fw, True, 1e-3, 0.2, C, act1, L1)
+    _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act1, L1)
     so = act == 2
     assert so[:210].all() and not so[210]
     assert np.abs(L[so] - exact[so]).max() < 1e-12 * np.abs(exact).max()
@@ -299,10 +299,14 @@ def test_verlet_lists_give_the_same_pairs_as_a_fresh_search():
         nl = vl.update(x)
         ref = build_neighbours(x, h, 0)
         for i in range(len(x)):
-            a = nl.j[nl.start[i]:nl.start[i + 1]]
-            b = ref.j[ref.start[i]:ref.start[i + 1]]
+            a = nl.row(i)
+            b = ref.row(i)
             assert set(a.tolist()) == set(b.tolist())
-        np.testing.assert_allclose(np.sort(nl.w), np.sort(ref.w), rtol=1e-13)
+        # the Verlet rows keep gaps: compare the slots the rows hold
+        held = np.concatenate([np.arange(a, b) for a, b in nl.rows])
+        assert held.size == nl.pair_count == ref.pair_count
+        np.testing.assert_allclose(np.sort(nl.w[held]), np.sort(ref.w), rtol=1e-13)
+        np.testing.assert_allclose(np.sort(nl.fw[held]), np.sort(ref.fw), rtol=1e-13)
         x = x + rng.uniform(-1, 1, x.shape) * 0.004  # < half the skin (0.018 mm) per move
     assert vl.rebuilds < 6  # the candidates were reused at least once
 
