@@ -144,10 +144,20 @@ def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kerne
 @_TwoWay
 def fill_from_candidates(x, crows, cj, radius, h, kernel, with_w, rows, jlist, w, fw):
     """The current pairs with the gradient factor (and W when with_w), from the candidates,
-    in the candidates' slots; sets rows (fill_candidates_body)."""
+    in the candidates' slots; sets rows (fill_candidates_body). Over blocks of 64
+    particles, each with scratch as long as the longest candidate row."""
     r2max = radius * radius
-    for i in nb.prange(x.shape[0]):
-        fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw)
+    n = x.shape[0]
+    width = 1
+    for i in range(n):
+        width = max(width, crows[i, 1] - crows[i, 0])
+    nblock = (n + 63) // 64
+    for blk in nb.prange(nblock):
+        r2s = np.empty(width, dtype=x.dtype)
+        fs = np.empty(width, dtype=fw.dtype)
+        ws = np.empty(width, dtype=fw.dtype)
+        for i in range(64 * blk, min(64 * blk + 64, n)):
+            fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws)
 
 
 @_TwoWay

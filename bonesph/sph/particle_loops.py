@@ -28,7 +28,7 @@ import math
 from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import artificial_stress_tensor, correction_inverse, moment_rows9, monaghan_viscosity
 
-__all__ = ["cell_coords", "count_body", "fill_body", "fill_candidates_body",
+__all__ = ["cell_coords", "count_body", "fill_body", "kernel_row", "fill_candidates_body",
            "pair_gradient", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "quadratic_basis", "pair_basis",
            "gradient2_body",
@@ -106,7 +106,19 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, r
                     p_out += 1
 
 
-def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw):
+def kernel_row(kernel, r2s, m, inv_h, with_w, fs, ws):
+    """fs[k] = F(r_k) (and ws[k] = W(r_k) when with_w) for the first m squared distances
+    r2s[k]: a loop over contiguous scratch with no branch (kernel_pair selects its piece;
+    the branches on kernel and with_w are the same for every k), which the compiler
+    vectorises: the square roots and divisions run several lanes at once."""
+    for k in range(m):
+        wv, f = kernel_pair(kernel, math.sqrt(r2s[k]), inv_h)
+        fs[k] = f
+        if with_w:
+            ws[k] = wv
+
+
+def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws):
     """The candidates of i (a Verlet list: row crows[i] of cj) within the support, with
     the gradient factor F_ij and, when ``with_w``, W_ij, into the same slots of the pair
     arrays: the row starts where its candidates start, and rows[i] = (start, end) is set
@@ -114,30 +126,34 @@ def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist,
     candidates lie beyond the support) that no loop reads. Only the artificial stress and
     XSPH read W; without them ``w`` is not written (8 of the 20 bytes a pair).
 
-    Without branches on the distance: every candidate is evaluated (kernel_pair is 0
-    beyond the support) and written at the row's next free slot, which advances only for
-    a candidate inside, so a candidate's values land at its own slot or before it,
-    never past the row. The branch on each candidate was the loop's largest cost (31
-    against 25 ms per 100,000 particles, one thread)."""
-    inv_h = 1.0 / h
-    p_out = crows[i, 0]
-    # x_i in locals: the row's stores might alias x, so x[i] would be reloaded per candidate
+    Three loops over the row, with scratch r2s, fs, ws as long as the longest row: the
+    squared distances (gathers of x_j), the kernel on them (kernel_row, vectorised: 20.6
+    -> 15.4 ms per 100,000 particles on one thread), and the compaction. The compaction
+    has no branch on the distance: every candidate is written at the row's next free
+    slot, which advances only for a candidate inside, so a candidate's values land at its
+    own slot or before it, never past the row (the branch on each candidate cost 31
+    against 25 ms per 100,000 particles)."""
+    a = crows[i, 0]
+    m = crows[i, 1] - a
+    # x_i in locals: the stores might alias x, so x[i] would be reloaded per candidate
     xi0 = x[i, 0]
     xi1 = x[i, 1]
     xi2 = x[i, 2]
-    for p in range(crows[i, 0], crows[i, 1]):
-        j = cj[p]
+    for k in range(m):
+        j = cj[a + k]
         d0 = xi0 - x[j, 0]
         d1 = xi1 - x[j, 1]
         d2 = xi2 - x[j, 2]
-        r2 = d0 * d0 + d1 * d1 + d2 * d2
-        wv, f = kernel_pair(kernel, math.sqrt(r2), inv_h)
-        jlist[p_out] = j
-        fw[p_out] = f
+        r2s[k] = d0 * d0 + d1 * d1 + d2 * d2
+    kernel_row(kernel, r2s, m, 1.0 / h, with_w, fs, ws)
+    p_out = a
+    for k in range(m):
+        jlist[p_out] = cj[a + k]
+        fw[p_out] = fs[k]
         if with_w:  # the same for every pair of a run: predicted
-            w[p_out] = wv
-        p_out += 1 if r2 < r2max else 0
-    rows[i, 0] = crows[i, 0]
+            w[p_out] = ws[k]
+        p_out += 1 if r2s[k] < r2max else 0
+    rows[i, 0] = a
     rows[i, 1] = p_out
 
 
@@ -768,7 +784,7 @@ def family():
     return [k.cubic_w, k.cubic_dwdr, k.wendland_w, k.wendland_dwdr, k.kernel_w, k.kernel_dwdr, k.kernel_pair,
             pp.inv3_or_identity, pp.monaghan_viscosity, pp.sym_eig3, pp.artificial_stress_tensor, pp.pinv3,
             pp._clamped_recip, pp._clamped_recip_dd, pp.regularised_inverse, pp.correction_inverse,
-            pp.moment_rows9, cell_coords, count_body, fill_body, fill_candidates_body,
+            pp.moment_rows9, cell_coords, count_body, fill_body, kernel_row, fill_candidates_body,
             pair_gradient, correction_body, velocity_gradient_body, gradient_body, stress_term_body,
             own_stress_term, pair_stabilisation, pair_force, forces_body, forces_half_body, quadratic_basis,
             pair_basis,
