@@ -134,11 +134,11 @@ def count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
 
 
 @_TwoWay
-def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, rows, jlist, w, fw):
+def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, with_values, rows, jlist, w, fw):
     """Neighbour indices, W and the gradient factor F_ij of every particle (compact rows)."""
     r2max = radius * radius
     for i in nb.prange(x.shape[0]):
-        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw)
+        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_values, rows, jlist, w, fw)
 
 
 @_TwoWay
@@ -233,6 +233,24 @@ def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_co
         acc[i, 2] = A[i, 2]
         power_av[i] = A[i, 3]
         power_as[i] = A[i, 4]
+
+
+@nb.njit(parallel=True, cache=True)
+def sort_rows(rows, jlist):
+    """Each row of jlist in increasing order (insertion sort: rows are short and come
+    from the cell list nearly sorted). A Verlet list's candidates are sorted once per
+    rebuild, so every step's rows are: the half-pair force loop's test j > i is then one
+    run of false and one of true per row (predicted), and the gathers of j's data go
+    forward through memory."""
+    for i in nb.prange(rows.shape[0]):
+        a = rows[i, 0]
+        for p in range(a + 1, rows[i, 1]):
+            v = jlist[p]
+            q = p - 1
+            while q >= a and jlist[q] > v:
+                jlist[q + 1] = jlist[q]
+                q -= 1
+            jlist[q + 1] = v
 
 
 @nb.njit(parallel=True, cache=True)

@@ -70,10 +70,10 @@ def k_count(x, lo, cell_size, ncell, order, cell_start, r2max, counts):
 
 
 @cuda.jit
-def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw):
+def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_values, rows, jlist, w, fw):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw)
+        fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_values, rows, jlist, w, fw)
 
 
 @cuda.jit

@@ -119,7 +119,7 @@ class GpuSolver:
         from bonesph.sph.kernels import KERNEL_IDS
 
         k.k_fill[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, h,
-                                KERNEL_IDS[self.m.settings.kernel], rows, jlist, w, fw)
+                                KERNEL_IDS[self.m.settings.kernel], True, rows, jlist, w, fw)
         return rows, jlist, w, fw, npairs
 
     # ------------------------------------------------------------------ one step

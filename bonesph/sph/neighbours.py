@@ -83,7 +83,7 @@ class NeighbourList:
 
 
 def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,
-                     radius: float | None = None) -> NeighbourList:
+                     radius: float | None = None, values: bool = True) -> NeighbourList:
     """Pairs within 2h of each particle, with W and the gradient factor, by a cell list.
 
     Args:
@@ -92,6 +92,8 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
         kernel: kernels.CUBIC or kernels.WENDLAND_C2.
         max_per_particle: a particle with more neighbours is an error (the particles
             have collapsed onto one another), not a silent truncation.
+        values: compute W and F; without them ``w`` and ``fw`` are empty (Verlet
+            candidates need only the indices).
 
     Raises:
         RuntimeError: neighbour overflow.
@@ -119,9 +121,9 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     rows = compact_rows(counts)
     npairs = int(rows[-1, 1]) if rows.shape[0] else 0
     j = np.empty(npairs, dtype=np.int32)
-    w = np.empty(npairs, dtype=x.dtype)
-    fw = np.empty(npairs, dtype=x.dtype)
-    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, rows, j, w, fw)
+    w = np.empty(npairs if values else 0, dtype=x.dtype)
+    fw = np.empty(npairs if values else 0, dtype=x.dtype)
+    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, bool(values), rows, j, w, fw)
     return NeighbourList(rows=rows, j=j, w=w, fw=fw)
 
 
@@ -171,7 +173,8 @@ class VerletLists:
         if self.x_ref is None or self.x_ref.shape != x.shape or \
                 _cpu.max_sq_displacement(x, self.x_ref) > (0.5 * self.skin_mm) ** 2:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
-                                               max_per_particle=400)
+                                               max_per_particle=400, values=False)
+            _cpu.sort_rows(self.candidates.rows, self.candidates.j)
             self.x_ref = x.astype(np.float64)
             self.band = int(_cpu.forward_band(self.candidates.rows, self.candidates.j))
             self.rebuilds += 1

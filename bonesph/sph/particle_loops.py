@@ -73,9 +73,10 @@ def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
     return c
 
 
-def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, rows, jlist, w, fw):
-    """Neighbours of i with W and the gradient factor F_ij = (dW/dr)/r (grad_i W_ij =
-    F_ij (x_i - x_j)), into its row from rows[i, 0] (counted by count_body)."""
+def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_values, rows, jlist, w, fw):
+    """Neighbours of i, and when ``with_values`` their W and gradient factor F_ij =
+    (dW/dr)/r (grad_i W_ij = F_ij (x_i - x_j)), into its row from rows[i, 0] (counted by
+    count_body). Verlet candidates need only the indices."""
     cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
     p_out = rows[i, 0]
     for dz in range(-1, 2):
@@ -98,11 +99,11 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, r
                 d2 = x[i, 2] - x[j, 2]
                 r2 = d0 * d0 + d1 * d1 + d2 * d2
                 if r2 < r2max:
-                    r = math.sqrt(r2)
                     jlist[p_out] = j
-                    wv, f = kernel_pair(kernel, r, 1.0 / h)
-                    w[p_out] = wv
-                    fw[p_out] = f
+                    if with_values:
+                        wv, f = kernel_pair(kernel, math.sqrt(r2), 1.0 / h)
+                        w[p_out] = wv
+                        fw[p_out] = f
                     p_out += 1
 
 
@@ -447,7 +448,8 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_a
         P[j, 1] -= mi * t1
         P[j, 2] -= mi * t2
         P[j, 3] += dav
-        P[j, 4] += das
+        if as_n > 0:  # the same for every pair of a run: predicted
+            P[j, 4] += das
     P[i, 0] += a0
     P[i, 1] += a1
     P[i, 2] += a2
