@@ -7,6 +7,9 @@ is near zero (|f| below its 25 % quantile: BV/TV 25 %, struts and plates one to 
 particles thick), elastoplastic (softened von Mises), with a random velocity field so
 every loop does its full work. "Pair interactions" counts the directed pairs within the
 kernel support per step (each is evaluated in both pair passes), as in ../shared/BACKEND.md.
+The timed steps reuse the Verlet candidates; a rebuild of them (cell list, sorted rows)
+is timed on its own and the projection adds it at the rate the study's indenter speed
+needs (every half skin of travel).
 
     python benchmarks/throughput.py [--sizes 10000 100000 300000] [--steps 10] [--device cpu|cuda]
                                     [--dtype float64|float32]
@@ -80,19 +83,35 @@ def measure(n_target: int, steps: int, device: str, dtype: str = "float64") -> d
     else:
         for _ in range(3):  # compile and warm up
             step(model, st)
-        t0 = time.perf_counter()
+        ts = []
         for _ in range(steps):
+            t0 = time.perf_counter()
             step(model, st)
-        t_step = (time.perf_counter() - t0) / steps
-        t0 = time.perf_counter()
+            ts.append(time.perf_counter() - t0)
+        t_step = float(np.median(ts))  # the median step: this machine's noise comes in bursts
         reps = 3
+        ts = []
         for _ in range(reps):
+            t0 = time.perf_counter()
             nl = _neighbours(model, st)
-        t_nb = (time.perf_counter() - t0) / reps
+            ts.append(time.perf_counter() - t0)
+        t_nb = float(np.median(ts))
         pairs = nl.pair_count
-    return {"particles": n, "pairs_per_particle": round(pairs / n, 1), "ms_per_step": round(1e3 * t_step, 1),
-            "particle_steps_per_s": round(n / t_step), "pair_interactions_per_s": round(pairs / t_step),
-            "neighbour_share": round(t_nb / t_step, 3), "dt_s": st.dt}
+        vl = st.cache["verlet"]
+        t_rb = []
+        for _ in range(reps):
+            vl.x_ref = None  # forces a rebuild of the candidates
+            t0 = time.perf_counter()
+            _neighbours(model, st)
+            t_rb.append(time.perf_counter() - t0 - t_nb)
+        t_rebuild = min(t_rb)
+    out = {"particles": n, "pairs_per_particle": round(pairs / n, 1), "ms_per_step": round(1e3 * t_step, 1),
+           "particle_steps_per_s": round(n / t_step), "pair_interactions_per_s": round(pairs / t_step),
+           "neighbour_share": round(t_nb / t_step, 3), "dt_s": st.dt}
+    if device != "cuda":
+        out["rebuild_ms"] = round(1e3 * t_rebuild, 1)
+        out["skin_mm"] = vl.skin_mm
+    return out
 
 
 def projection(row: dict, *, n_study: int = 300_000, depth_mm: float = 10.0, speed_fraction: float = 0.01) -> dict:
@@ -104,9 +123,16 @@ def projection(row: dict, *, n_study: int = 300_000, depth_mm: float = 10.0, spe
     c = svm.SoftenedVonMisesParams().wave_speed
     dt = 0.3 * 1.2 * 0.1386 / c
     steps = depth_mm / (speed_fraction * c * dt)
-    t_step = row["ms_per_step"] / 1e3 * n_study / row["particles"]
-    return {"study_particles": n_study, "steps": int(steps), "hours": round(steps * t_step / 3600, 2),
-            "indenter_speed_mm_s": round(speed_fraction * c)}
+    scale = n_study / row["particles"]
+    t_step = row["ms_per_step"] / 1e3 * scale
+    out = {"study_particles": n_study, "steps": int(steps), "hours": round(steps * t_step / 3600, 2),
+           "indenter_speed_mm_s": round(speed_fraction * c)}
+    if "rebuild_ms" in row:
+        # the particles at the indenter move with it: a rebuild every half skin of its travel
+        every = 0.5 * row["skin_mm"] / (speed_fraction * c * dt)
+        t_step += row["rebuild_ms"] / 1e3 * scale / every
+        out.update(rebuild_every_steps=round(every, 1), hours_with_rebuilds=round(steps * t_step / 3600, 2))
+    return out
 
 
 def main() -> None:
@@ -125,7 +151,9 @@ def main() -> None:
         if not args.json:
             print(f"{r['particles']:>8} particles  {r['pairs_per_particle']:5.1f} pairs/p  {r['ms_per_step']:8.1f} ms/step"
                   f"  {r['particle_steps_per_s']:.3g} p-steps/s  {r['pair_interactions_per_s'] / 1e6:7.2f} Mpairs/s"
-                  f"  neighbours {100 * r['neighbour_share']:.0f} %  peak RSS {r['peak_rss_mb']} MB", flush=True)
+                  f"  neighbours {100 * r['neighbour_share']:.0f} %"
+                  + (f"  rebuild {r['rebuild_ms']:.0f} ms" if "rebuild_ms" in r else "")
+                  + f"  peak RSS {r['peak_rss_mb']} MB", flush=True)
     big = max(rows, key=lambda r: r["particles"])
     mem = big["peak_rss_mb"] * 1e6 / big["particles"]
     proj = projection(big)
@@ -135,7 +163,9 @@ def main() -> None:
     else:
         print(f"memory: <= {mem:.0f} bytes per particle (peak RSS / particles of the largest case)")
         print(f"study-size run: {proj['study_particles']} particles, {proj['steps']} steps at "
-              f"{proj['indenter_speed_mm_s']} mm/s -> {proj['hours']} h on this machine")
+              f"{proj['indenter_speed_mm_s']} mm/s -> {proj['hours']} h on this machine"
+              + (f" ({proj['hours_with_rebuilds']} h with a candidate rebuild every "
+                 f"{proj['rebuild_every_steps']:.0f} steps)" if "hours_with_rebuilds" in proj else ""))
 
 
 if __name__ == "__main__":

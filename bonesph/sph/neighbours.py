@@ -182,7 +182,7 @@ class VerletLists:
         n = x.shape[0]
         ncand = c.j.shape[0]
         # the pairs go in their candidates' slots: arrays as long as the candidates'
-        if self._buf is None or self._buf[1].shape[0] < ncand or self._buf[1].dtype != x.dtype \
+        if self._buf is None or self._buf[1].shape[0] < ncand or self._buf[3].dtype != x.dtype \
                 or self._buf[0].shape[0] != n:
             cap = int(ncand * 1.2) + 16
             self._buf = (np.empty((n, 2), dtype=np.int64), np.empty(cap, dtype=np.int32),
