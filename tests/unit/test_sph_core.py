@@ -309,6 +309,9 @@ def test_verlet_lists_give_the_same_pairs_as_a_fresh_search():
         np.testing.assert_allclose(np.sort(nl.fw[held]), np.sort(ref.fw), rtol=1e-13)
         x = x + rng.uniform(-1, 1, x.shape) * 0.004  # < half the skin (0.018 mm) per move
     assert vl.rebuilds < 6  # the candidates were reused at least once
+    # candidate rows are sorted by j (the half-pair force loop's test j > i is predicted)
+    c = vl.candidates
+    assert all(np.all(np.diff(c.row(i)) > 0) for i in range(len(x)))
     # the pair arrays are reused step to step (fresh ones cost page faults every step)
     again = vl.update(x)
     assert np.shares_memory(again.j, nl.j) and np.shares_memory(again.fw, nl.fw)
