@@ -384,7 +384,10 @@ def _loop(case, exp, stepper, log, post, prog, rep, echo, max_steps, t_start) ->
         if steps_seg % 20 == 0:
             now = time.perf_counter()
             rate = steps_seg / max(now - t_seg, 1e-9)
-            per_step = max(st.dt * max(st.indenter_speed, 1e-300), 1e-300)
+            # the travel per step at the steady speed: during the start-up ramp the current
+            # speed would put the first estimates at hours (132 min on the demo's cone)
+            speed = max(st.indenter_speed, stepper.model.loading.indenter_speed_mm_s)
+            per_step = max(st.dt * max(speed, 1e-300), 1e-300)
             end, d_from = _run_end(exp, lo, prog)
             eta = max(end - st.indenter_offset_mm, 0.0) / per_step / max(rate, 1e-9)
             rep.update(st.indenter_offset_mm, d - d_from, st.indenter_force_n, rate, eta, total=end)
