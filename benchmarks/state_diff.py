@@ -21,16 +21,12 @@ import numpy as np
 
 
 def run(args) -> None:
-    if args.root is not None:
-        root = str(args.root.resolve())
-        # the editable install's finder would win over sys.path: drop it
-        sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f)]
-        sys.path.insert(0, root)
+    sys.path.insert(0, str(Path(__file__).parent))
+    from throughput import bench_model, use_checkout
+
+    use_checkout(args.root)
     import bonesph
     from bonesph.sph.solver import step
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from throughput import bench_model
 
     model, st = bench_model(args.particles, args.dtype)
     for _ in range(args.steps):

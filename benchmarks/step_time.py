@@ -22,18 +22,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     args = ap.parse_args()
-    if args.root is not None:
-        root = str(args.root.resolve())
-        # the editable install's finder would win over sys.path: drop it
-        sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f)]
-        sys.path.insert(0, root)
+    sys.path.insert(0, str(Path(__file__).parent))
+    from throughput import bench_model, use_checkout
+
+    use_checkout(args.root)
     import numpy as np
 
     import bonesph
     from bonesph.sph.solver import step
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from throughput import bench_model
 
     model, st = bench_model(args.particles, args.dtype)
     n = model.n

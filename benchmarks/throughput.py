@@ -25,6 +25,20 @@ import time
 import numpy as np
 
 
+def use_checkout(root) -> None:
+    """Import bonesph from the checkout at ``root`` (a path; None: the installed one) in
+    what follows, for comparing two checkouts (``git worktree add ../base COMMIT``).
+    Call it before bonesph is first imported."""
+    if root is None:
+        return
+    import sys
+    from pathlib import Path
+
+    # the editable install's finder would win over sys.path: drop it
+    sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f)]
+    sys.path.insert(0, str(Path(root).resolve()))
+
+
 def bone_like(n_target: int, seed: int = 0, dx: float = 0.1386) -> np.ndarray:
     from scipy.ndimage import gaussian_filter
 
