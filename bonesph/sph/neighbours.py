@@ -68,18 +68,20 @@ class NeighbourList:
         """The neighbours of particle i."""
         return self.j[self.rows[i, 0]:self.rows[i, 1]]
 
+    def slots(self) -> np.ndarray:
+        """The slots of ``j`` (and ``w``, ``fw``) the rows hold, row by row, (pair_count,):
+        0 .. pair_count - 1 for a compact list; a Verlet list's gaps left out."""
+        counts = self.counts
+        first = np.cumsum(counts) - counts  # where each row would start if compact
+        return np.arange(int(counts.sum())) + np.repeat(self.rows[:, 0] - first, counts)
+
     def gradients(self, x: np.ndarray) -> np.ndarray:
-        """grad_i W_ij = F_ij (x_i - x_j) of every slot of ``j``, (len(j), 3) [1/mm^4],
-        with ``x`` the positions the list was made for (the pair loops form the same
-        products); slots in a row's gap hold nothing meaningful."""
-        n = self.rows.shape[0]
-        if n and self.rows[0, 0] == 0 and np.array_equal(self.rows[1:, 0], self.rows[:-1, 1]):
-            owner = np.repeat(np.arange(n), self.counts)  # compact
-        else:
-            owner = np.zeros(self.j.shape[0], dtype=np.int64)
-            for i, (a, b) in enumerate(self.rows):
-                owner[a:b] = i
-        return self.fw[:, None] * (x[owner] - x[self.j])
+        """grad_i W_ij = F_ij (x_i - x_j) of every pair, row by row, (pair_count, 3)
+        [1/mm^4], with ``x`` the positions the list was made for (the pair loops form
+        the same products)."""
+        owner = np.repeat(np.arange(self.rows.shape[0]), self.counts)
+        s = self.slots()
+        return self.fw[s, None] * (x[owner] - x[self.j[s]])
 
 
 def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,

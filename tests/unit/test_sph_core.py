@@ -303,7 +303,8 @@ def test_verlet_lists_give_the_same_pairs_as_a_fresh_search():
             b = ref.row(i)
             assert set(a.tolist()) == set(b.tolist())
         # the Verlet rows keep gaps: compare the slots the rows hold
-        held = np.concatenate([np.arange(a, b) for a, b in nl.rows])
+        held = nl.slots()
+        np.testing.assert_array_equal(held, np.concatenate([np.arange(a, b) for a, b in nl.rows]))
         assert held.size == nl.pair_count == ref.pair_count
         np.testing.assert_allclose(np.sort(nl.w[held]), np.sort(ref.w), rtol=1e-13)
         np.testing.assert_allclose(np.sort(nl.fw[held]), np.sort(ref.fw), rtol=1e-13)
