@@ -53,14 +53,25 @@ def _print_json(obj) -> None:
     typer.echo(json.dumps(obj, indent=2, default=json_default))
 
 
+# The segmentation options every command that reads a scan takes (one definition each).
+WINDOW_OPTION = typer.Option(None, "--window", help="Greyscale window LO HI counted as bone, inclusive (the "
+                             "study: 75 255 on 8 bit).")
+OTSU_OPTION = typer.Option(False, "--otsu", help="Segment by Otsu's threshold.")
+THRESHOLD_OPTION = typer.Option(None, "--threshold", help="Bone = grey value >= T.")
+VOXEL_OPTION = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] (overrides the header; "
+                            "required when the file has none).")
+VARIABLE_OPTION = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file.")
+CROP_OPTION = typer.Option(None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open].")
+
+
 @specimen_app.command("from-scan")
 def specimen_from_scan_cmd(
     volume: Path = typer.Argument(..., help="Scan: .nrrd/.nhdr, .nii(.gz), .mhd/.mha, DICOM folder, "
                                   "TIFF (multipage or slice folder), SkyScan folder with *_rec.log, .mat, .npy."),
     out: Path = typer.Option(..., "--out", "-o", help="Specimen file to write (.h5)."),
-    window: Optional[tuple[float, float]] = typer.Option(None, "--window", help="Greyscale window LO HI counted "
-                                                         "as bone, inclusive (the study: 75 255 on 8 bit)."),
-    otsu: bool = typer.Option(False, "--otsu", help="Segment by Otsu's threshold instead of a window."),
+    window: Optional[tuple[float, float]] = WINDOW_OPTION,
+    otsu: bool = OTSU_OPTION,
+    threshold: Optional[float] = THRESHOLD_OPTION,
     pool: int = typer.Option(PoolingOptions().group, "--pool", help="Pooling group edge n [voxels]; particle "
                              "spacing = n x voxel size."),
     fill_fraction: float = typer.Option(PoolingOptions().fill_fraction, "--fill-fraction", help="A group becomes a "
@@ -69,11 +80,9 @@ def specimen_from_scan_cmd(
                                    "four sides [mm]."),
     resin_bottom: bool = typer.Option(PoolingOptions().resin_bottom, "--resin-bottom", help="Also put a resin layer "
                                       "under the bottom face."),
-    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
-                                               "(overrides the header; required when the file has none)."),
-    variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),
-    crop_box: Optional[tuple[int, int, int, int, int, int]] = typer.Option(
-        None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open]."),
+    voxel_size: Optional[float] = VOXEL_OPTION,
+    variable: Optional[str] = VARIABLE_OPTION,
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = CROP_OPTION,
     vtp: Optional[Path] = typer.Option(None, "--vtp", help="Also export the particles for ParaView (.vtp)."),
     morphometry: Optional[bool] = typer.Option(None, "--morphometry/--no-morphometry",
                                                help="Measure the segmented scan (default: when under 150 M voxels)."),
@@ -83,9 +92,10 @@ def specimen_from_scan_cmd(
     from bonesph.specimen.build import PoolingOptions, specimen_from_scan
 
     _check_out_suffix(out)
+    _check_segmentation_options(window, otsu, threshold)
     with _progress("pooling voxels") as update:
         spec, morph = specimen_from_scan(
-            volume, window=window, otsu=otsu,
+            volume, window=window, otsu=otsu, threshold=threshold,
             options=PoolingOptions(group=pool, fill_fraction=fill_fraction, resin_mm=resin_mm,
                                    resin_bottom=resin_bottom),
             voxel_size_mm=voxel_size, variable=variable, crop_box=crop_box, with_morphometry=morphometry,
@@ -101,18 +111,42 @@ def specimen_from_scan_cmd(
 @specimen_app.command("synthetic")
 def specimen_synthetic_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Specimen file to write (.h5)."),
+    like: Optional[Path] = typer.Option(None, "--like", help="Make the twin of this scan: same size and voxel, "
+                                        "matched to its BV/TV, Tb.Th, Tb.Sp and MIL fabric (any format of "
+                                        "'specimen from-scan'; segmented with --threshold/--window/--otsu)."),
     bv_tv: Optional[float] = typer.Option(None, "--bv-tv", help="Target bone volume fraction BV/TV [-], e.g. 0.18."),
     tb_th: Optional[float] = typer.Option(None, "--tb-th", help="Target trabecular thickness Tb.Th [mm]."),
     tb_sp: Optional[float] = typer.Option(None, "--tb-sp", help="Target trabecular separation Tb.Sp [mm]."),
+    da: Optional[float] = typer.Option(None, "--da", help="Target degree of anisotropy DA = 1 - lambda_min / "
+                                       "lambda_max of the MIL fabric [-] (with --specimen: the fit to BV/TV "
+                                       "of 127 femoral cubes unless given; docs/synthetic.md)."),
+    main_direction: tuple[float, float, float] = typer.Option((0.0, 0.0, 1.0), "--main-direction",
+                                                             help="Main trabecular direction X Y Z for --da "
+                                                             "(default z, the indentation axis)."),
+    conn_d: Optional[float] = typer.Option(None, "--conn-d", help="Target connectivity density Conn.D [1/mm^3] "
+                                           "(through the perforations' size)."),
+    match_conn_d: bool = typer.Option(False, "--match-conn-d", help="With --like: also match the scan's Conn.D "
+                                      "(the twins become more rod-like and softer; docs/synthetic.md)."),
+    model: Optional[str] = typer.Option(None, "--model", help="perforated (sheets perforated by a second field; "
+                                        "the default with a fabric or Conn.D target) or two-cut (the level cut of "
+                                        "one field; the default otherwise)."),
     specimen: Optional[int] = typer.Option(None, "--specimen", help="Take BV/TV, Tb.Th, Tb.Sp from row N of "
                                            "specimens.csv instead."),
     specimens_csv: Optional[Path] = typer.Option(None, "--specimens-csv", help="Morphometry table for "
                                                  "--specimen (default: ../shared/data/specimens.csv)."),
-    size: tuple[float, float, float] = typer.Option((10.0, 10.0, 20.0), "--size", help="Block size X Y Z [mm]; "
-                                                    "z is the indentation axis."),
-    voxel_size: float = typer.Option(DEFAULT_VOXEL_MM, "--voxel-size", help="Voxel size of the generated volume "
-                                     "[mm]."),
-    anisotropy: float = typer.Option(1.0, "--anisotropy", help="Elongation of the structure along z [-] (1 = isotropic)."),
+    size: Optional[tuple[float, float, float]] = typer.Option(None, "--size", help="Block size X Y Z [mm]; z is "
+                                                              "the indentation axis [default: 10 10 20; with "
+                                                              "--like the scan's]."),
+    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Voxel size [mm]: of the generated "
+                                               f"volume (default {DEFAULT_VOXEL_MM}), or with --like the scan's "
+                                               "(overrides its header)."),
+    window: Optional[tuple[float, float]] = WINDOW_OPTION,
+    otsu: bool = OTSU_OPTION,
+    threshold: Optional[float] = THRESHOLD_OPTION,
+    variable: Optional[str] = VARIABLE_OPTION,
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = CROP_OPTION,
+    anisotropy: float = typer.Option(1.0, "--anisotropy", help="Elongation of the structure along z [-] "
+                                     "(1 = isotropic; the two-cut model's knob, instead of --da)."),
     seed: int = typer.Option(0, "--seed", help="Random seed; the same seed gives the same bone, bit for bit."),
     pool: int = typer.Option(4, "--pool", help="Pooling group edge n [voxels] (4 x 0.03466 mm = the study's 0.1386 mm)."),
     fill_fraction: float = typer.Option(PoolingOptions().fill_fraction, "--fill-fraction", help="Bone fraction "
@@ -121,52 +155,128 @@ def specimen_synthetic_cmd(
                                    "four sides [mm]."),
     resin_bottom: bool = typer.Option(PoolingOptions().resin_bottom, "--resin-bottom", help="Also put a resin layer "
                                       "under the bottom face."),
-    volume_out: Optional[Path] = typer.Option(None, "--volume-out", help="Also save the voxel volume (.nrrd)."),
+    volume_out: Optional[Path] = typer.Option(None, "--volume-out", help="Also save the voxel volume (.nrrd, uint8 "
+                                              "0/255, voxel size in the header: read it back with --threshold 128)."),
     vtp: Optional[Path] = typer.Option(None, "--vtp", help="Also export the particles for ParaView (.vtp)."),
 ) -> None:
-    """Generate synthetic trabecular bone to a target morphometry and turn it into a specimen."""
+    """Generate synthetic trabecular bone to a target morphometry (or as the twin of a scan, --like) and turn
+    it into a specimen."""
     from bonesph.io.specimen_file import save_specimen
     from bonesph.specimen.build import PoolingOptions, specimen_from_volume
     from bonesph.specimen.segmentation import Segmentation
-    from bonesph.specimen.synthetic import BoneTargets, generate, targets_from_specimens_csv
+    from bonesph.specimen.synthetic import generate
 
     _check_out_suffix(out)
-    if specimen is not None:
-        if any(v is not None for v in (bv_tv, tb_th, tb_sp)):
-            raise InputError("--specimen was given together with --bv-tv/--tb-th/--tb-sp",
-                             "give either --specimen N or the three targets")
-        csv = specimens_csv or default_specimens_csv()
-        targets = targets_from_specimens_csv(csv, specimen)
-        if anisotropy != 1.0:
-            targets = BoneTargets(bv_tv=targets.bv_tv, tb_th_mm=targets.tb_th_mm, tb_sp_mm=targets.tb_sp_mm,
-                                  anisotropy=anisotropy)
+    if volume_out is not None and volume_out.suffix.lower() != ".nrrd":
+        raise InputError(f"--volume-out {volume_out}: the twin volume is written as NRRD",
+                         "give a name ending in .nrrd")
+    _check_segmentation_options(window, otsu, threshold)
+    if like is not None:
+        targets, size, voxel_size, scan = _twin_targets(like, locals())
     else:
-        missing = [n for n, v in (("--bv-tv", bv_tv), ("--tb-th", tb_th), ("--tb-sp", tb_sp)) if v is None]
-        if missing:
-            raise InputError(f"missing target(s): {', '.join(missing)}",
-                             "give --bv-tv F --tb-th MM --tb-sp MM, or --specimen N")
-        targets = BoneTargets(bv_tv=bv_tv, tb_th_mm=tb_th, tb_sp_mm=tb_sp, anisotropy=anisotropy)
+        if any(v is not None for v in (window, threshold, variable, crop_box)) or otsu:
+            raise InputError("--window/--otsu/--threshold/--variable/--crop segment a scan, but no --like was given",
+                             "give --like SCAN to make its twin, or leave them out")
+        targets = _synthetic_targets(locals())
+        size = size or (10.0, 10.0, 20.0)
+        voxel_size = DEFAULT_VOXEL_MM if voxel_size is None else voxel_size
+        scan = None
     with _progress("generating bone") as update:
-        result = generate(targets, size_mm=size, voxel_size_mm=voxel_size, seed=seed, progress=update)
+        result = generate(targets, size_mm=size, voxel_size_mm=voxel_size, seed=seed, progress=update, model=model)
     vol = result.volume
     if volume_out is not None:
         from bonesph.io.readers import write_nrrd
 
-        write_nrrd(volume_out, vol)
+        grey = vol.with_data((vol.data.astype(np.uint8) * np.uint8(255)),
+                             metadata={"bonesph_synthetic": json.dumps({"targets": targets.as_dict(), "seed": seed,
+                                                                       "knobs": _plain(result.knobs)})})
+        write_nrrd(volume_out, grey)
+    prov = {"command": _command_line(), "targets": targets.as_dict(), "seed": seed,
+            "generator_knobs": _plain(result.knobs)}
+    if scan is not None:
+        prov["twin_of"] = scan
     with _progress("pooling voxels") as update:
         spec = specimen_from_volume(
             vol, Segmentation(lo=1, hi=1, method="binary"),
             PoolingOptions(group=pool, fill_fraction=fill_fraction, resin_mm=resin_mm, resin_bottom=resin_bottom),
-            morphometry=result.measured,
-            provenance={"command": _command_line(), "targets": vars(targets) if hasattr(targets, "__dict__")
-                        else str(targets), "seed": seed, "generator_knobs": result.knobs},
-            progress=update)
+            morphometry=result.measured, provenance=prov, progress=update)
     save_specimen(out, spec)
     if vtp is not None:
         from bonesph.io.specimen_vtk import export_specimen_vtp
 
         export_specimen_vtp(vtp, spec)
     _report_specimen(spec, out)
+    if result.measured is not None and result.measured.da is not None:
+        m, t = result.measured, targets
+        typer.echo(f"  twin: BV/TV {m.bv_tv:.4f} (target {t.bv_tv:.4f}), Tb.Th {m.tb_th_mm:.4f} mm ({t.tb_th_mm:.4f}), "
+                   f"Tb.Sp {m.tb_sp_mm:.4f} mm ({t.tb_sp_mm:.4f}), DA {m.da:.3f} ({t.da:.3f}), "
+                   f"Conn.D {m.conn_d_per_mm3:.1f} /mm^3" + (f" ({t.conn_d_per_mm3:.1f})" if t.conn_d_per_mm3 else "")
+                   + f", SMI {m.smi:.2f}")
+
+
+def _plain(knobs: dict) -> dict:
+    """The generator's knobs as JSON-ready values (inf -> None)."""
+    out = {}
+    for k, v in knobs.items():
+        out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
+    return out
+
+
+def _twin_targets(like: Path, opts: dict):
+    """(targets, size_mm, voxel_mm, scan provenance) of the twin of a scan (--like)."""
+    from bonesph.io.readers import read_volume
+    from bonesph.morphometry.metrics import measure
+    from bonesph.specimen.segmentation import crop, segment
+    from bonesph.specimen.synthetic import targets_like
+
+    clash = [name for name, key in (("--bv-tv", "bv_tv"), ("--tb-th", "tb_th"), ("--tb-sp", "tb_sp"),
+                                    ("--specimen", "specimen"), ("--size", "size"), ("--da", "da"),
+                                    ("--conn-d", "conn_d")) if opts[key] is not None]
+    if clash or opts["anisotropy"] != 1.0:
+        clash += ["--anisotropy"] if opts["anisotropy"] != 1.0 else []
+        raise InputError(f"--like takes the targets and the size from the scan; {', '.join(clash)} cannot be "
+                         "given with it", "leave them out, or drop --like and give the targets")
+    vol = crop(read_volume(like, voxel_size_mm=opts["voxel_size"], variable=opts["variable"]), opts["crop_box"])
+    sz, sy, sx = vol.spacing_mm
+    if max(sz, sy, sx) > 1.0001 * min(sz, sy, sx):
+        raise InputError(f"{vol.source}: voxels of {sx:g} x {sy:g} x {sz:g} mm are not cubic; the twin needs one "
+                         "voxel size", "resample the scan to cubic voxels, or give --voxel-size to override")
+    seg = _segmentation_from_options(vol, opts["window"], opts["otsu"], opts["threshold"])
+    bone = segment(vol, seg)
+    with _progress("measuring the scan") as update:
+        update(0, 1)
+        m = measure(bone.data, vol.spacing_mm, source=vol.source, architecture=True)
+        update(1, 1)
+    targets = targets_like(m, conn_d=opts["match_conn_d"])
+    voxel = float(sx)
+    size = tuple(n * voxel for n in vol.shape[::-1])
+    scan = {"source": vol.source, "shape_zyx": list(vol.shape), "voxel_size_mm": voxel,
+            "segmentation": {"method": seg.method, "lo": seg.lo, "hi": seg.hi}, "morphometry": m.as_dict()}
+    return targets, size, voxel, scan
+
+
+def _synthetic_targets(opts: dict):
+    """The targets of --bv-tv/--tb-th/--tb-sp or --specimen N, with --da/--conn-d/--anisotropy."""
+    from bonesph.specimen.synthetic import BoneTargets, specimen_da, targets_from_specimens_csv
+
+    if opts["match_conn_d"]:
+        raise InputError("--match-conn-d matches a scan's Conn.D, but no --like was given",
+                         "give --conn-d VALUE instead, or --like SCAN")
+    extra = {"anisotropy": opts["anisotropy"], "da": opts["da"], "main_direction": opts["main_direction"],
+             "conn_d_per_mm3": opts["conn_d"]}
+    if opts["specimen"] is not None:
+        if any(opts[k] is not None for k in ("bv_tv", "tb_th", "tb_sp")):
+            raise InputError("--specimen was given together with --bv-tv/--tb-th/--tb-sp",
+                             "give either --specimen N or the three targets")
+        t = targets_from_specimens_csv(opts["specimens_csv"] or default_specimens_csv(), opts["specimen"])
+        if extra["da"] is None and extra["anisotropy"] == 1.0 and opts["model"] != "two-cut":
+            extra["da"] = specimen_da(t.bv_tv)  # the femoral cubes' DA(BV/TV), main direction z
+        return BoneTargets(bv_tv=t.bv_tv, tb_th_mm=t.tb_th_mm, tb_sp_mm=t.tb_sp_mm, **extra)
+    missing = [n for n, k in (("--bv-tv", "bv_tv"), ("--tb-th", "tb_th"), ("--tb-sp", "tb_sp")) if opts[k] is None]
+    if missing:
+        raise InputError(f"missing target(s): {', '.join(missing)}",
+                         "give --bv-tv F --tb-th MM --tb-sp MM, --specimen N, or --like SCAN")
+    return BoneTargets(bv_tv=opts["bv_tv"], tb_th_mm=opts["tb_th"], tb_sp_mm=opts["tb_sp"], **extra)
 
 
 @specimen_app.command("info")
@@ -198,23 +308,17 @@ def specimen_export_cmd(
 
 
 def _check_segmentation_options(window, otsu: bool, threshold) -> None:
-    """--threshold goes alone; --window with --otsu is refused by resolve_segmentation."""
-    if threshold is not None and (window is not None or otsu):
-        raise InputError("--threshold was given with --window or --otsu", "choose one way to segment")
+    """Refuse two ways of segmenting before any file is read."""
+    given = [n for n, v in (("--window", window), ("--otsu", otsu or None), ("--threshold", threshold)) if v is not None]
+    if len(given) > 1:
+        raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
 
 
 def _segmentation_from_options(vol, window, otsu: bool, threshold):
     """The Segmentation that --window LO HI / --otsu / --threshold T ask for (T: bone = value >= T)."""
     from bonesph.specimen.segmentation import resolve_segmentation
 
-    _check_segmentation_options(window, otsu, threshold)
-    if threshold is not None and not vol.is_binary:
-        top = float(np.max(vol.data))
-        if threshold > top:
-            raise InputError(f"--threshold {threshold:g} is above the largest value {top:g} of {vol.source}",
-                             "choose a threshold inside the data range, or use --otsu")
-        window = (threshold, top)
-    return resolve_segmentation(vol, window=window, otsu=otsu)
+    return resolve_segmentation(vol, window=window, otsu=otsu, threshold=threshold)
 
 
 @app.command("morphometry")
@@ -226,17 +330,14 @@ def morphometry_cmd(
                                  "fabric_eigenvectors (one unit vector (x, y, z) per row, in the order of "
                                  "the eigenvalues: row 0 = the main direction, longest mean intercept), "
                                  "conn_d_per_mm3 [1/mm^3], smi [-]."),
-    window: Optional[tuple[float, float]] = typer.Option(None, "--window", help="Greyscale window LO HI "
-                                                         "counted as bone, inclusive."),
-    otsu: bool = typer.Option(False, "--otsu", help="Segment by Otsu's threshold."),
-    threshold: Optional[float] = typer.Option(None, "--threshold", help="Bone = grey value >= T."),
+    window: Optional[tuple[float, float]] = WINDOW_OPTION,
+    otsu: bool = OTSU_OPTION,
+    threshold: Optional[float] = THRESHOLD_OPTION,
     architecture: bool = typer.Option(True, "--architecture/--no-architecture", help="Also measure the fabric "
                                       "(DA), Conn.D and SMI."),
-    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
-                                               "(overrides the header)."),
-    variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),
-    crop_box: Optional[tuple[int, int, int, int, int, int]] = typer.Option(
-        None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open]."),
+    voxel_size: Optional[float] = VOXEL_OPTION,
+    variable: Optional[str] = VARIABLE_OPTION,
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = CROP_OPTION,
 ) -> None:
     """BV/TV, Tb.Th and Tb.Sp (maximal spheres, Hildebrand & Ruegsegger 1997) and Tb.N, in mm; the MIL
     fabric and DA (Harrigan & Mann 1984, DA as BoneJ), Conn.D (Odgaard & Gundersen 1993) and SMI."""
@@ -270,10 +371,9 @@ def morphometry_cmd(
 def stiffness_cmd(
     volume: Path = typer.Argument(..., help="Bone sample: any scan format of 'specimen from-scan' "
                                   "(greyscale with --window/--otsu/--threshold, or binary)."),
-    window: Optional[tuple[float, float]] = typer.Option(None, "--window", help="Greyscale window LO HI counted "
-                                                         "as bone, inclusive."),
-    otsu: bool = typer.Option(False, "--otsu", help="Segment by Otsu's threshold."),
-    threshold: Optional[float] = typer.Option(None, "--threshold", help="Bone = grey value >= T."),
+    window: Optional[tuple[float, float]] = WINDOW_OPTION,
+    otsu: bool = OTSU_OPTION,
+    threshold: Optional[float] = THRESHOLD_OPTION,
     pool: int = typer.Option(STIFFNESS_DEFAULTS.pool, "--pool", help="Pooling group edge n [voxels]; particle "
                              "spacing = n x voxel."),
     pooling: str = typer.Option(STIFFNESS_DEFAULTS.pooling, "--pooling", help="partial: groups with bone fraction "
@@ -298,11 +398,9 @@ def stiffness_cmd(
                                          "fields exact, right in bending, the default here: nearest the published "
                                          "micro-FE on 127 femoral cubes) or 1 (linear fields exact, the "
                                          "indentation solver's default; docs/stiffness.md)."),
-    voxel_size: Optional[float] = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] "
-                                               "(overrides the header; required when the file has none)."),
-    variable: Optional[str] = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file."),
-    crop_box: Optional[tuple[int, int, int, int, int, int]] = typer.Option(
-        None, "--crop", help="Volume of interest X0 Y0 Z0 X1 Y1 Z1 [voxel indices, half-open]."),
+    voxel_size: Optional[float] = VOXEL_OPTION,
+    variable: Optional[str] = VARIABLE_OPTION,
+    crop_box: Optional[tuple[int, int, int, int, int, int]] = CROP_OPTION,
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: bv_tv, C (6x6), E_apparent, ..."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for stiffness.json and stiffness.csv."),
 ) -> None:

@@ -136,10 +136,12 @@ def _targets(case: Case):
     from bonesph.specimen.synthetic import BoneTargets, targets_from_specimens_csv
 
     s = case.specimen
+    extra = {"anisotropy": s.anisotropy, "da": s.da, "main_direction": s.main_direction,
+             "conn_d_per_mm3": s.conn_d_per_mm3}
     if s.specimen_row is not None:
         t = targets_from_specimens_csv(s.specimens_csv or SHARED_SPECIMENS_CSV, s.specimen_row)
-        return BoneTargets(bv_tv=t.bv_tv, tb_th_mm=t.tb_th_mm, tb_sp_mm=t.tb_sp_mm, anisotropy=s.anisotropy)
-    return BoneTargets(bv_tv=s.bv_tv, tb_th_mm=s.tb_th_mm, tb_sp_mm=s.tb_sp_mm, anisotropy=s.anisotropy)
+        return BoneTargets(bv_tv=t.bv_tv, tb_th_mm=t.tb_th_mm, tb_sp_mm=t.tb_sp_mm, **extra)
+    return BoneTargets(bv_tv=s.bv_tv, tb_th_mm=s.tb_th_mm, tb_sp_mm=s.tb_sp_mm, **extra)
 
 
 def build_specimen(case: Case, *, progress: Callable[[int, int], None] | None = None, command: str = ""):

@@ -95,6 +95,10 @@ class SpecimenSection(_Section):
     specimens_csv: Optional[str] = None
     size_mm: tuple[float, float, float] = (10.0, 10.0, 20.0)
     anisotropy: float = 1.0
+    da: Optional[float] = Field(None, description="target degree of anisotropy of the MIL fabric [-] (the "
+                                "perforated-sheet model; None = the two-level cut with anisotropy)")
+    main_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    conn_d_per_mm3: Optional[float] = Field(None, description="target Conn.D [1/mm^3] (perforated-sheet model)")
     seed: int = 0
     # a scan (source = "scan") or a particle specimen file (source = "file")
     path: Optional[str] = None

@@ -86,6 +86,7 @@ def specimen_from_volume(volume: Volume, seg: Segmentation, options: PoolingOpti
 
 
 def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None = None, otsu: bool = False,
+                       threshold: float | None = None,
                        options: PoolingOptions = PoolingOptions(), voxel_size_mm=None,
                        variable: str | None = None, crop_box=None, with_morphometry: bool | None = None,
                        provenance: dict | None = None,
@@ -96,6 +97,7 @@ def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None =
         path: volume file or slice folder (any format of :func:`bonesph.io.readers.read_volume`).
         window: (lo, hi) greyscale bone window, inclusive.
         otsu: segment by Otsu's threshold instead.
+        threshold: bone = grey value >= threshold instead.
         options: pooling and jacket settings.
         voxel_size_mm: overrides or supplies the voxel size [mm].
         variable: variable name in a MATLAB file.
@@ -111,7 +113,7 @@ def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None =
     from bonesph.io.readers import read_volume
 
     volume = crop(read_volume(path, voxel_size_mm=voxel_size_mm, variable=variable), crop_box)
-    seg = resolve_segmentation(volume, window=window, otsu=otsu)
+    seg = resolve_segmentation(volume, window=window, otsu=otsu, threshold=threshold)
     morph = None
     if with_morphometry is None:
         with_morphometry = int(np.prod(volume.shape)) <= MORPHOMETRY_VOXEL_LIMIT

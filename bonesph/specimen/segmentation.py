@@ -24,7 +24,7 @@ class Segmentation:
     Attributes:
         lo: lowest greyscale value counted as bone (inclusive).
         hi: highest greyscale value counted as bone (inclusive).
-        method: 'window', 'otsu' or 'binary' (already segmented input).
+        method: 'window', 'threshold', 'otsu' or 'binary' (already segmented input).
     """
 
     lo: float
@@ -72,24 +72,36 @@ def window_mask(data: np.ndarray, seg: Segmentation) -> np.ndarray:
 
 
 def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None = None,
-                         otsu: bool = False) -> Segmentation:
+                         otsu: bool = False, threshold: float | None = None) -> Segmentation:
     """Turn the user's choice into a concrete window, checking it against the data.
+
+    Every command that segments a volume reads its --window / --otsu / --threshold
+    through here, so they all accept the same choices and give the same messages.
 
     Args:
         volume: the scan.
         window: (lo, hi) inclusive greyscale bounds of bone.
         otsu: pick the threshold by Otsu's method (bone = above it).
+        threshold: bone = grey value >= T (the window T..max).
 
     Raises:
-        InputError: both or neither given for greyscale data, a window outside the data
-            range, or a reversed window.
+        InputError: more than one choice, or none for greyscale data, a window or
+            threshold outside the data range, or a reversed window.
     """
-    if window is not None and otsu:
-        raise InputError("--window and --otsu were both given", "choose one of them")
+    given = [name for name, v in (("--window", window), ("--otsu", otsu or None), ("--threshold", threshold))
+             if v is not None]
+    if len(given) > 1:
+        raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
     if volume.is_binary:
         return Segmentation(lo=1, hi=1, method="binary")
     data = volume.data
     dmin, dmax = float(data.min()), float(data.max())
+    if threshold is not None:
+        t = float(threshold)
+        if t > dmax:
+            raise InputError(f"--threshold {t:g} is above the largest value {dmax:g} of {volume.source}",
+                             "choose a threshold inside the data range, or use --otsu")
+        return Segmentation(lo=t, hi=dmax, method="threshold")
     if otsu:
         t = otsu_threshold(data)
         return Segmentation(lo=np.nextafter(t, np.inf) if not np.issubdtype(data.dtype, np.integer) else t + 1,
@@ -100,7 +112,7 @@ def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None =
             return Segmentation(lo=dmax, hi=dmax, method="window")
         raise InputError(
             f"{volume.source}: greyscale data (range {dmin:g}-{dmax:g}) need a segmentation",
-            "pass --window LO HI (the study used --window 75 255 on 8-bit scans) or --otsu",
+            "pass --threshold T, --window LO HI (the study used --window 75 255 on 8-bit scans) or --otsu",
         )
     lo, hi = float(window[0]), float(window[1])
     if lo > hi:

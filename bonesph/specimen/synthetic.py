@@ -1,6 +1,28 @@
-"""Synthetic trabecular bone made to order: target BV/TV, Tb.Th, Tb.Sp (and anisotropy).
+"""Synthetic trabecular bone made to order: target BV/TV, Tb.Th, Tb.Sp, and the fabric
+(DA and main direction, or a scan's whole MIL tensor) and Conn.D; the twin of a scan.
 
-Model: a level cut of a Gaussian random field.
+Two models, both built on band-limited Gaussian random fields:
+
+- **perforated sheets** (``model='perforated'``; the default whenever a fabric or a
+  Conn.D is asked for, so for every twin of a scan): sheets around the median level of a
+  field f1, perforated where a second, independent field f2 is highest
+  (:func:`perforated_cut`). The hole share sets Tb.Th / Tb.Sp at a given BV/TV, the
+  wavelength both lengths, the size of the holes (wavelength of f2 over that of f1) the
+  Conn.D. Both fields are stretched by the same matrix A (:func:`stretch_matrix`), which
+  gives the MIL fabric A^-2 for an affine image of an isotropic structure; the exponent
+  of the stretch is searched until the block's DA meets the target.
+- **two-level cut** (``model='two-cut'``; the default for morphometry alone, as before,
+  bit for bit): described below.
+
+Why the perforated model: on 2 mm femoral cubes (docs/synthetic.md) twins made by the
+two-level cut to the real cube's BV/TV, Tb.Th and Tb.Sp came out 1.2-1.4x softer with a
+tenth of its Conn.D; matching the fabric as well, broader spectra, a union of two sheet
+systems (Conn.D matched), SMI matching or uniform-thickness sheets each left them
+0.65-0.85x as stiff or missed Tb.Th by 10-16 %, while perforated sheets met BV/TV,
+Tb.Th, Tb.Sp, DA and SMI together and came within 0.88-0.96x in the mean of C11, C22,
+C33 (benchmarks/twins.py for all 127 cubes).
+
+The two-level cut:
 
 1. White noise is filtered in Fourier space with a band-limited spectral density, a
    Gaussian shell around the wavenumber k0 = 2 pi / lambda,
@@ -60,7 +82,7 @@ import csv
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -68,13 +90,18 @@ import numpy as np
 
 from bonesph.errors import InputError
 from bonesph.io.volume import Volume
-from bonesph.morphometry.metrics import Morphometry
+from bonesph.morphometry.metrics import Morphometry, measure
 
 __all__ = [
     "BoneTargets",
     "SyntheticResult",
     "generate",
+    "targets_like",
+    "specimen_da",
     "targets_from_specimens_csv",
+    "perforated_cut",
+    "stretch_matrix",
+    "fabric_stretch",
     "gaussian_field",
     "cut_field",
     "BANDWIDTH",
@@ -88,10 +115,29 @@ BANDWIDTH = 0.2
 SHAPE_MIN = -0.1
 #: Full-block miss on Tb.Th or Tb.Sp (relative) above which the knobs are corrected once.
 REFIT_TOLERANCE = 0.03
+#: Largest degree of anisotropy a target may ask for [-].
+DA_MAX = 0.9
+#: Hole wavelength over sheet wavelength of the perforated-sheet model, tried in this
+#: order for a Conn.D target (the first alone without one) [-].
+HOLE_SIZES = (0.5, 0.35, 0.25, 0.7, 1.0)
+#: Relative bandwidth of the hole field's spectral shell [-].
+HOLE_BANDWIDTH = 0.3
+#: The hole field's fabric exponent over the sheets' (1: holes stretched like the sheets) [-].
+HOLE_ELONGATION = 1.0
+#: Largest share of the sheets' volume the perforations may take [-].
+HOLES_MAX = 0.7
+#: The generator's models: two-level cut of one field; sheets perforated by a second.
+MODELS = ("two-cut", "perforated")
+#: Fabric exponent gamma of the first trial: stretch a_i = m_i^(-gamma/2) (measured: the
+#: level cut and the voxels damp the affine prediction gamma = 1 to about 1/1.3) [-].
+FABRIC_EXPONENT = 1.3
+#: DA miss of the trial block the fabric exponent's search stops at [-].
+DA_TOLERANCE = 0.02
+_DA_STEPS = 4
 #: Default voxel size: twice the study's 17.33 um scan voxel [mm].
 DEFAULT_VOXEL_MM = 0.03466
 
-_BV_TV_RANGE = (0.02, 0.6)
+_BV_TV_RANGE = (0.02, 0.7)
 _ANISOTROPY_RANGE = (0.2, 10.0)
 _MIN_CELLS = 3.0          # block edge >= _MIN_CELLS * (Tb.Th + Tb.Sp)
 _MIN_EDGE_VOXELS = 16
@@ -111,7 +157,7 @@ class BoneTargets:
     """Morphometry the synthetic bone is made to.
 
     Attributes:
-        bv_tv: bone volume fraction BV/TV [-], in (0.02, 0.6).
+        bv_tv: bone volume fraction BV/TV [-], in (0.02, 0.7).
         tb_th_mm: mean trabecular thickness Tb.Th [mm] (local thickness, as measured by
             :func:`bonesph.morphometry.measure`).
         tb_sp_mm: mean trabecular separation Tb.Sp [mm].
@@ -126,8 +172,14 @@ class BoneTargets:
     tb_th_mm: float
     tb_sp_mm: float
     anisotropy: float = 1.0
+    da: Optional[float] = None
+    main_direction: tuple = (0.0, 0.0, 1.0)
+    fabric_eigenvalues: Optional[tuple] = None
+    fabric_eigenvectors: Optional[tuple] = None
+    conn_d_per_mm3: Optional[float] = None
 
     def __post_init__(self) -> None:
+        self._check_architecture()
         for name in ("bv_tv", "tb_th_mm", "tb_sp_mm", "anisotropy"):
             v = getattr(self, name)
             try:
@@ -159,6 +211,69 @@ class BoneTargets:
                 "(1 = parallel plates; real trabecular bone lies around 0.5-1)",
                 "change Tb.Sp (or Tb.Th) so that BV/TV is near Tb.Th / (Tb.Th + Tb.Sp) times 0.5-1.2")
 
+    def _check_architecture(self) -> None:
+        if self.fabric_eigenvalues is not None:
+            ev = np.asarray(self.fabric_eigenvalues, dtype=float)
+            vec = np.asarray(self.fabric_eigenvectors if self.fabric_eigenvectors is not None else np.eye(3), float)
+            if ev.shape != (3,) or vec.shape != (3, 3) or not np.all(np.isfinite(ev)) or np.any(ev <= 0):
+                raise InputError(f"fabric eigenvalues {self.fabric_eigenvalues!r} must be three positive numbers "
+                                 "with three eigenvectors (x, y, z rows)",
+                                 "give the fabric_eigenvalues and fabric_eigenvectors of bonesph morphometry --json")
+            if abs(float(np.linalg.det(vec / np.linalg.norm(vec, axis=1, keepdims=True)))) < 0.9:
+                raise InputError("the fabric eigenvectors are not orthogonal", "give the three eigenvectors as rows")
+            order = np.argsort(ev)
+            ev = ev[order] / ev.sum()
+            object.__setattr__(self, "fabric_eigenvalues", tuple(float(v) for v in ev))
+            object.__setattr__(self, "fabric_eigenvectors", tuple(tuple(float(c) for c in vec[i]) for i in order))
+            da = 1.0 - ev[0] / ev[2]
+            if self.da is not None and abs(float(self.da) - da) > 1e-6:
+                raise InputError(f"da = {self.da:g} disagrees with the fabric eigenvalues (DA {da:.4f})",
+                                 "give either da or the fabric eigenvalues")
+            object.__setattr__(self, "da", float(da))
+        if self.da is not None:
+            try:
+                da = float(self.da)
+            except (TypeError, ValueError):
+                raise InputError(f"da = {self.da!r} is not a number", "give DA in [0, 0.9]") from None
+            if not 0.0 <= da <= DA_MAX:
+                raise InputError(f"degree of anisotropy DA = {da:g} is outside [0, {DA_MAX:g}] (1 - smallest / "
+                                 f"largest fabric eigenvalue; trabecular bone lies around 0.2-0.7)",
+                                 f"give --da between 0 and {DA_MAX:g}")
+            if float(self.anisotropy) != 1.0:
+                raise InputError("both an anisotropy (elongation along z) and a DA / fabric were given",
+                                 "give either --anisotropy or --da (with --main-direction)")
+            object.__setattr__(self, "da", da)
+        d = np.asarray(self.main_direction, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
+            raise InputError(f"main direction {self.main_direction!r} is not a vector (x, y, z)",
+                             "give --main-direction X Y Z, e.g. 0 0 1")
+        object.__setattr__(self, "main_direction", tuple(float(v) for v in d / np.linalg.norm(d)))
+        if self.conn_d_per_mm3 is not None:
+            try:
+                cd = float(self.conn_d_per_mm3)
+            except (TypeError, ValueError):
+                raise InputError(f"Conn.D = {self.conn_d_per_mm3!r} is not a number", "give Conn.D in 1/mm^3") from None
+            if not (math.isfinite(cd) and cd > 0):
+                raise InputError(f"connectivity density Conn.D = {cd:g} /mm^3 is not positive (the generator makes "
+                                 "connected networks only)", "give a positive --conn-d, or leave it out")
+            object.__setattr__(self, "conn_d_per_mm3", cd)
+
+    def fabric(self) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        """The target fabric as (eigenvalues ascending, sum 1; eigenvectors as rows (x, y, z)),
+        or None for no fabric target. A DA alone gives a transversely isotropic fabric
+        with the main direction (the smallest eigenvalue, longest intercept) along
+        ``main_direction``."""
+        if self.fabric_eigenvalues is not None:
+            return np.array(self.fabric_eigenvalues), np.array(self.fabric_eigenvectors)
+        if self.da is None:
+            return None
+        ev = np.array([1.0 - self.da, 1.0, 1.0]) / (3.0 - self.da)
+        d = np.array(self.main_direction)
+        helper = np.eye(3)[int(np.argmin(np.abs(d)))]
+        u = helper - (helper @ d) * d
+        u /= np.linalg.norm(u)
+        return ev, np.stack([d, u, np.cross(d, u)])
+
     @property
     def tb_n_per_mm(self) -> float:
         """Trabecular number Tb.N = (BV/TV) / Tb.Th [1/mm] (parallel-plate definition)."""
@@ -166,8 +281,15 @@ class BoneTargets:
 
     def as_dict(self) -> dict:
         """Plain dictionary of the targets (with Tb.N)."""
-        return {"bv_tv": self.bv_tv, "tb_th_mm": self.tb_th_mm, "tb_sp_mm": self.tb_sp_mm,
-                "tb_n_per_mm": self.tb_n_per_mm, "anisotropy": self.anisotropy}
+        d = {"bv_tv": self.bv_tv, "tb_th_mm": self.tb_th_mm, "tb_sp_mm": self.tb_sp_mm,
+             "tb_n_per_mm": self.tb_n_per_mm, "anisotropy": self.anisotropy}
+        if self.da is not None:
+            fab = self.fabric()
+            d.update(da=self.da, fabric_eigenvalues=[float(v) for v in fab[0]],
+                     fabric_eigenvectors=[[float(c) for c in r] for r in fab[1]])
+        if self.conn_d_per_mm3 is not None:
+            d["conn_d_per_mm3"] = self.conn_d_per_mm3
+        return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,6 +315,45 @@ class SyntheticResult:
     knobs: dict
     measured: Optional[Morphometry]
     trials: list = field(default_factory=list)
+
+
+#: DA = a + b BV/TV over the 127 real femoral cubes (benchmarks/results/fabric_fit.md).
+DA_FIT = (None, None)
+
+
+def specimen_da(bv_tv: float) -> float:
+    """The default DA of a synthetic specimen with no measured fabric: the straight line
+    fitted to BV/TV over the 127 real femoral cubes of ../shared/data/femur_cubes
+    (:data:`DA_FIT`, benchmarks/fabric_fit.py), clipped to [0, DA_MAX]. The study's six
+    specimens get it with the main direction along z, the femoral-neck axis they were cut
+    and indented along."""
+    a, b = DA_FIT
+    return float(np.clip(a + b * float(bv_tv), 0.0, DA_MAX))
+
+
+def targets_like(m: Morphometry, *, conn_d: bool = False) -> BoneTargets:
+    """The targets of a twin of a measured scan: its BV/TV, Tb.Th, Tb.Sp and MIL fabric
+    (eigenvalues and eigenvectors, so the twin's main direction is the scan's own).
+
+    Args:
+        m: morphometry measured with ``architecture=True``
+            (:func:`bonesph.morphometry.metrics.measure`).
+        conn_d: also target the scan's Conn.D (through the hole size; on femoral cubes
+            this made the twins more rod-like and softer, see docs/synthetic.md).
+
+    Raises:
+        InputError: when the scan holds no bone or its architecture was not measured, or
+            its values lie outside what the generator can make (the message names the
+            limit).
+    """
+    if m.bv_tv <= 0 or not math.isfinite(m.tb_th_mm) or m.tb_th_mm <= 0:
+        raise InputError(f"the scan holds no bone (BV/TV {m.bv_tv:g})",
+                         "check the segmentation: --threshold, --window or --otsu")
+    if m.fabric_eigenvalues is None:
+        raise InputError("the scan's fabric was not measured", "measure it with architecture=True")
+    return BoneTargets(bv_tv=m.bv_tv, tb_th_mm=m.tb_th_mm, tb_sp_mm=m.tb_sp_mm,
+                       fabric_eigenvalues=tuple(m.fabric_eigenvalues), fabric_eigenvectors=tuple(m.fabric_eigenvectors),
+                       conn_d_per_mm3=m.conn_d_per_mm3 if conn_d else None)
 
 
 def targets_from_specimens_csv(path: str | Path, specimen: int) -> BoneTargets:
@@ -263,8 +424,33 @@ def _white_spectrum(shape_zyx: tuple[int, int, int], seed: int, stream: int) -> 
     return spec
 
 
+def stretch_matrix(anisotropy: float = 1.0, fabric: Optional[np.ndarray] = None,
+                   directions: Optional[np.ndarray] = None) -> np.ndarray:
+    """The spatial stretch A (3 x 3, symmetric positive definite, axes x, y, z) of the field.
+
+    An isotropic structure S mapped by x -> A x has the MIL fabric tensor A^-T A^-1 up to
+    a factor: a line of unit length along n in A S is a line of length |A^-1 n| in S, so
+    it crosses |A^-1 n| / MIL_S interfaces, and 1 / MIL(n)^2 = n^T A^-2 n / MIL_S^2. So a
+    fabric with eigenvalues m_i along unit vectors e_i is reached by stretching by
+    a_i = m_i^(-1/2) along e_i (normalised to a geometric mean of 1; the wavelength fit
+    sets the scale). In Fourier space the field's spectrum is evaluated at |A k|.
+
+    Args:
+        anisotropy: elongation along z alone (used when ``fabric`` is None).
+        fabric: stretch factors a_i [-], shape (3,), along the rows of ``directions``.
+        directions: unit vectors (x, y, z) as rows, shape (3, 3).
+    """
+    if fabric is None:
+        return np.diag([1.0, 1.0, float(anisotropy)])
+    a = np.asarray(fabric, dtype=float)
+    e = np.asarray(directions, dtype=float)
+    e = e / np.linalg.norm(e, axis=1, keepdims=True)
+    return (e.T * a) @ e
+
+
 def gaussian_field(white: np.ndarray, shape_zyx: tuple[int, int, int], voxel_mm: float, wavelength_mm: float,
-                   anisotropy: float = 1.0, bandwidth: float = BANDWIDTH) -> np.ndarray:
+                   anisotropy: float = 1.0, bandwidth: float = BANDWIDTH,
+                   stretch: Optional[np.ndarray] = None) -> np.ndarray:
     """Filter a white-noise spectrum with the Gaussian-shell density; return the field.
 
     Args:
@@ -272,8 +458,10 @@ def gaussian_field(white: np.ndarray, shape_zyx: tuple[int, int, int], voxel_mm:
         shape_zyx: real-space shape (nz, ny, nx).
         voxel_mm: cubic voxel edge [mm].
         wavelength_mm: 2 pi / k0 [mm].
-        anisotropy: factor on the correlation lengths along z [-].
+        anisotropy: factor on the correlation lengths along z [-] (when ``stretch`` is None).
         bandwidth: shell standard deviation / k0 [-].
+        stretch: the spatial stretch A (x, y, z axes, :func:`stretch_matrix`); the
+            spectrum is evaluated at |A k|.
 
     Returns:
         The periodic field, float32, shape ``shape_zyx``, zero mean.
@@ -283,14 +471,30 @@ def gaussian_field(white: np.ndarray, shape_zyx: tuple[int, int, int], voxel_mm:
     nz, ny, nx = shape_zyx
     k0 = 2.0 * np.pi / wavelength_mm
     inv = np.float32(1.0 / (2.0 * (2.0 * bandwidth * k0) ** 2))  # amplitude = sqrt(S)
-    kz = (2.0 * np.pi * sfft.fftfreq(nz, voxel_mm) * anisotropy).astype(np.float32)
-    ky2 = ((2.0 * np.pi * sfft.fftfreq(ny, voxel_mm)) ** 2).astype(np.float32)[:, None]
-    kx2 = ((2.0 * np.pi * sfft.rfftfreq(nx, voxel_mm)) ** 2).astype(np.float32)[None, :]
-    kxy2 = ky2 + kx2
+    A = stretch_matrix(anisotropy) if stretch is None else np.asarray(stretch, dtype=float)
+    M = (A @ A)[::-1, ::-1]  # |A k|^2 = k^T A^2 k, here in (z, y, x) order
     out = np.empty_like(white)
     k0f = np.float32(k0)
+    diagonal = not np.any(M - np.diag(np.diag(M)))
+    if diagonal:  # the axis-aligned case (float64 squares, as in every earlier version)
+        az, ay, ax = np.sqrt(np.diag(M))
+        kz = (2.0 * np.pi * sfft.fftfreq(nz, voxel_mm) * az).astype(np.float32)
+        ky2 = ((2.0 * np.pi * sfft.fftfreq(ny, voxel_mm) * ay) ** 2).astype(np.float32)[:, None]
+        kx2 = ((2.0 * np.pi * sfft.rfftfreq(nx, voxel_mm) * ax) ** 2).astype(np.float32)[None, :]
+        kxy2 = ky2 + kx2
+    else:
+        m = M.astype(np.float32)
+        kz = (2.0 * np.pi * sfft.fftfreq(nz, voxel_mm)).astype(np.float32)
+        ky = (2.0 * np.pi * sfft.fftfreq(ny, voxel_mm)).astype(np.float32)[:, None]
+        kx = (2.0 * np.pi * sfft.rfftfreq(nx, voxel_mm)).astype(np.float32)[None, :]
+        kxy2 = m[1, 1] * ky * ky + m[2, 2] * kx * kx + 2 * m[1, 2] * ky * kx
     for iz in range(nz):  # one z-plane at a time: no full-size filter array
-        k = np.sqrt(kxy2 + kz[iz] * kz[iz])
+        z = kz[iz]
+        if diagonal:
+            k = np.sqrt(kxy2 + z * z)
+        else:
+            k = kxy2 + (m[0, 0] * z * z + 2 * m[0, 1] * z * ky + 2 * m[0, 2] * z * kx)
+            np.sqrt(np.maximum(k, 0, out=k), out=k)
         k -= k0f
         k *= k
         k *= -inv
@@ -354,23 +558,91 @@ def cut_field(f: np.ndarray, bv_tv: float, shape: float, crop: Optional[tuple[in
     return mask, lower, float(u2) / sd
 
 
-def _make_mask(white: np.ndarray, full_shape, crop, voxel_mm, bv_tv, lam, shape, anisotropy):
-    f = gaussian_field(white, full_shape, voxel_mm, lam, anisotropy)
-    mask, lo, hi = cut_field(f, bv_tv, shape, crop=crop)
+def perforated_cut(f1: np.ndarray, f2: np.ndarray, bv_tv: float, holes: float,
+                   crop: Optional[tuple[int, int, int]] = None) -> tuple:
+    """Bone mask of the perforated-sheet model: sheets around the median level of f1,
+    with the share ``holes`` of space, where f2 is highest, cut out of them.
+
+    bone = |f1| < u and f2 < v, v the (1 - holes) quantile of f2 and u the order
+    statistic of |f1| over the kept region that leaves exactly round(BV/TV N) voxels.
+    The perforations make the sheets' thickness and spacing independent of their
+    volume: at a given BV/TV more holes mean thicker sheets closer together (Tb.Th up,
+    Tb.Sp down), and every hole through a sheet is a handle (Conn.D up).
+
+    Returns:
+        (mask, u in units of sd(f1), v in units of sd(f2)).
+    """
+    g = np.abs(f1)
+    sd1 = float(np.std(f1, dtype=np.float64)) or 1.0
+    sd2 = float(np.std(f2, dtype=np.float64)) or 1.0
+    if crop is not None:
+        g = g[: crop[0], : crop[1], : crop[2]]
+        f2 = f2[: crop[0], : crop[1], : crop[2]]
+    n = g.size
+    k_bone = int(round(bv_tv * n))
+    if holes > 0.0:
+        kh = min(max(int(round((1.0 - holes) * n)), 1), n - 1)
+        flat = np.array(f2, dtype=np.float32, copy=True).reshape(-1)
+        flat.partition([kh])
+        v = float(flat[kh])
+        del flat
+        keep = f2 < v
+    else:
+        v = math.inf
+        keep = np.ones(g.shape, dtype=bool)
+    kept = g[keep]
+    k = min(max(k_bone, 1), kept.size - 1)
+    kept.partition([k])
+    u = float(kept[k])
+    del kept
+    mask = g < u
+    mask &= keep
+    return mask, u / sd1, v / sd2
+
+
+def _make_mask(white, full_shape, crop, voxel_mm, bv_tv, lam, knob, anisotropy, stretch=None, white2=None,
+               hole_size=None, hole_stretch=None):
+    """The mask of one set of knobs: ``knob`` is the shape s of the two-level cut
+    (``hole_size`` None) or the hole share of the perforated-sheet model."""
+    f = gaussian_field(white, full_shape, voxel_mm, lam, anisotropy, BANDWIDTH, stretch)
+    if hole_size is None:
+        mask, lo, hi = cut_field(f, bv_tv, knob, crop=crop)
+    else:
+        f2 = gaussian_field(white2, full_shape, voxel_mm, lam * hole_size, anisotropy, HOLE_BANDWIDTH,
+                            stretch if hole_stretch is None else hole_stretch)
+        mask, lo, hi = perforated_cut(f, f2, bv_tv, knob, crop=crop)
+        del f2
     del f
     return np.ascontiguousarray(mask), lo, hi
+
+
+def fabric_stretch(targets: BoneTargets, exponent: float) -> Optional[np.ndarray]:
+    """The stretch A (x, y, z) that gives the targets' fabric: a_i = m_i^(-exponent/2)
+    along the fabric's eigenvectors, geometric mean 1 (:func:`stretch_matrix`); None
+    without a fabric target (then the z elongation ``anisotropy`` applies)."""
+    fab = targets.fabric()
+    if fab is None:
+        return None
+    ev, vec = fab
+    a = ev ** (-0.5 * exponent)
+    return stretch_matrix(fabric=a / np.prod(a) ** (1.0 / 3.0), directions=vec)
 
 
 # --------------------------------------------------------------------------- fitting
 
 
-def _initial_knobs(t: BoneTargets) -> tuple[float, float]:
-    """Warm start (wavelength_mm, shape) from a rough fit of the model's behaviour.
+def _initial_knobs(t: BoneTargets, model: str = "two-cut") -> tuple[float, float]:
+    """Warm start (wavelength_mm, knob) from a rough fit of the model's behaviour.
+
+    Perforated sheets (2 mm femoral cubes at 0.02 mm, BV/TV 0.17-0.27): sqrt(Tb.Th Tb.Sp)
+    ~ 0.24 lambda, a hole share near 0.3.
 
     Measured on 3.5 mm trial cubes at 0.03466 mm (band 0.2, isotropic): with the
     one-level cut (s = 0) Tb.Th/Tb.Sp ~ 0.48 (BV/TV / 0.19)^0.56, d ln(Tb.Th/Tb.Sp)/ds
     ~ -1.05 near s = 0, and sqrt(Tb.Th Tb.Sp) ~ 0.55 lambda.
     """
+    if model == "perforated":
+        return math.sqrt(t.tb_th_mm * t.tb_sp_mm) / 0.24, 0.3
     ratio = t.tb_th_mm / t.tb_sp_mm
     ref = 0.48 * (t.bv_tv / 0.19) ** 0.56
     shape = float(np.clip(-math.log(ratio / ref) / 1.05, SHAPE_MIN, 0.9))
@@ -382,20 +654,28 @@ def _residual(m: Morphometry, t: BoneTargets) -> np.ndarray:
     return np.array([math.log(m.tb_th_mm / t.tb_th_mm), math.log(m.tb_sp_mm / t.tb_sp_mm)])
 
 
-def _fit(targets: BoneTargets, measure_trial, lam0: float, s0: float, on_trial) -> tuple:
-    """Broyden search on x = (ln lambda, s) for r = (ln Th/Th*, ln Sp/Sp*).
+#: prior Jacobians d(ln Th, ln Sp)/d(ln lambda, knob): both lengths scale with lambda;
+#: the shape s mostly lowers Th, the hole share raises Th and lowers Sp (measured)
+_PRIOR = {"two-cut": ((1.0, -1.2), (1.0, -0.15)), "perforated": ((1.0, 0.35), (1.0, -0.35))}
+_KNOB_BOUNDS = {"two-cut": (SHAPE_MIN, 1.0), "perforated": (0.0, HOLES_MAX)}
 
-    Returns (lam, s, jacobian, best_record, at_bound).
+
+def _fit(targets: BoneTargets, measure_trial, lam0: float, s0: float, on_trial, model: str = "two-cut",
+         max_trials: int = _MAX_TRIALS) -> tuple:
+    """Broyden search on x = (ln lambda, knob) for r = (ln Th/Th*, ln Sp/Sp*); the knob
+    is the shape s (two-cut) or the hole share (perforated).
+
+    Returns (lam, knob, jacobian, best_record, at_bound).
     """
-    x = np.array([math.log(lam0), s0])
-    lo = np.array([-np.inf, SHAPE_MIN])
-    hi = np.array([np.inf, 1.0])
-    # prior Jacobian: both lengths scale with lambda; s mostly moves the ratio
-    jac = np.array([[1.0, -1.2], [1.0, -0.15]])
+    s_min, s_max = _KNOB_BOUNDS[model]
+    x = np.array([math.log(lam0), min(max(s0, s_min), s_max)])
+    lo = np.array([-np.inf, s_min])
+    hi = np.array([np.inf, s_max])
+    jac = np.array(_PRIOR[model])
     best = None
     r = None
     history = []
-    for it in range(_MAX_TRIALS):
+    for it in range(max_trials):
         m = measure_trial(math.exp(x[0]), float(x[1]))
         r_new = _residual(m, targets)
         err = float(np.max(np.abs(r_new)))
@@ -427,7 +707,7 @@ def _fit(targets: BoneTargets, measure_trial, lam0: float, s0: float, on_trial) 
         if np.linalg.norm(x - x_prev) < 1e-4:
             break
     err, lam, s, m = best
-    at_bound = (s <= SHAPE_MIN + 1e-9 or s >= 1.0 - 1e-9) and err >= _FIT_TOLERANCE
+    at_bound = (s <= s_min + 1e-9 or s >= s_max - 1e-9) and err >= _FIT_TOLERANCE
     return lam, s, jac, best, at_bound
 
 
@@ -471,11 +751,12 @@ def _check_geometry(targets: BoneTargets, size_mm, voxel_mm: float) -> tuple[int
 
 def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel_size_mm: float = DEFAULT_VOXEL_MM,
              seed: int = 0, progress: Optional[ProgressCallback] = None,
-             measure_full: bool = True) -> SyntheticResult:
+             measure_full: bool = True, model: Optional[str] = None) -> SyntheticResult:
     """Generate a synthetic trabecular bone block with the target morphometry.
 
     Args:
-        targets: BV/TV, Tb.Th, Tb.Sp and anisotropy to meet.
+        targets: BV/TV, Tb.Th, Tb.Sp, and optionally the fabric (DA or the full MIL
+            tensor) and Conn.D, to meet.
         size_mm: block edges (x, y, z) [mm], in the order of ``--size X Y Z``; z is the
             array's first axis (the indentation axis).
         voxel_size_mm: cubic voxel edge [mm]; the default 0.03466 mm is twice the
@@ -483,10 +764,13 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
         seed: random seed; the same seed and arguments give a bit-identical volume.
         progress: optional ``progress(done, total)`` callback (e.g. from
             :func:`bonesph.io.progress.progress_reporter`).
-        measure_full: measure the whole generated block (about 1 s per M voxels) and
-            correct the knobs once if Tb.Th or Tb.Sp misses by more than
-            :data:`REFIT_TOLERANCE`. With False, ``measured`` is None and the knobs of
-            the trial fit are used as they are.
+        measure_full: measure the whole generated block (about 1 s per M voxels; the
+            fabric and Conn.D too when they are targets) and correct the knobs once if
+            Tb.Th or Tb.Sp misses by more than :data:`REFIT_TOLERANCE`. With False,
+            ``measured`` is None and the knobs of the trial fit are used as they are.
+        model: 'two-cut' or 'perforated' (module docstring); None = perforated when the
+            targets hold a fabric or a Conn.D, else the two-level cut (as before the
+            perforated model existed, so earlier blocks are reproduced bit for bit).
 
     Returns:
         The :class:`SyntheticResult` (volume, knobs, measured morphometry, trials).
@@ -497,17 +781,27 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
     """
     import scipy.fft as sfft
 
-    from bonesph.morphometry.metrics import measure
-
     if not isinstance(targets, BoneTargets):
         raise InputError(f"targets must be BoneTargets, got {type(targets).__name__}",
                          "build them with BoneTargets(bv_tv=..., tb_th_mm=..., tb_sp_mm=...)")
+    t = targets
+    fabric_target = t.fabric() is not None
+    architecture = fabric_target or t.conn_d_per_mm3 is not None
+    if model is None:
+        model = "perforated" if architecture else "two-cut"
+    if model not in MODELS:
+        raise InputError(f"synthetic model {model!r} is unknown", f"choose one of {', '.join(MODELS)}")
+    if model == "two-cut" and t.conn_d_per_mm3 is not None:
+        raise InputError("a Conn.D target needs the perforated-sheet model (the two-level cut has no knob left "
+                         "for it)", "leave out --conn-d, or use --model perforated")
     voxel = float(voxel_size_mm)
     shape = _check_geometry(targets, size_mm, voxel)
     spacing = (voxel, voxel, voxel)
-    t = targets
     trials: list[dict] = []
-    total = [_MAX_TRIALS + (3 if measure_full else 1)]
+    perforated = model == "perforated"
+    hole_sizes = (HOLE_SIZES if t.conn_d_per_mm3 is not None else HOLE_SIZES[:1]) if perforated else (None,)
+    per_fit = _MAX_TRIALS if len(hole_sizes) == 1 else _MAX_TRIALS // 2 + 1
+    total = [per_fit * len(hole_sizes) + (per_fit + _DA_STEPS if fabric_target else 0) + (3 if measure_full else 1)]
     done = [0]
 
     def tick(n: int = 1) -> None:
@@ -521,97 +815,181 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
     # trial block: a periodic cube of ~_TRIAL_CELLS cells, or the block itself if smaller
     cell_vox = (t.tb_th_mm + t.tb_sp_mm) / voxel
     edge = int(np.clip(round(_TRIAL_CELLS * cell_vox * max(1.0, t.anisotropy) ** (1 / 3)), *_TRIAL_EDGE))
-    edge = sfft.next_fast_len(edge, real=True)
-    if edge > _TRIAL_EDGE[1]:
-        edge = _TRIAL_EDGE[1]
+    edge = min(sfft.next_fast_len(edge, real=True), _TRIAL_EDGE[1])
     full_pad = tuple(sfft.next_fast_len(n, real=True) for n in shape)
-    use_block = math.prod(shape) <= edge ** 3
+    # the perforated model fits on the block itself whenever it is no bigger than the
+    # largest trial block: a 2 mm cube holds only ~7 cells per edge, and two such
+    # realisations differ in DA by up to ~0.07 (measured on a femoral cube's twin)
+    use_block = math.prod(shape) <= (_TRIAL_EDGE[1] if perforated else edge) ** 3
     if use_block:
         trial_shape, trial_crop, trial_stream = full_pad, shape, 0
     else:
         trial_shape, trial_crop, trial_stream = (edge, edge, edge), None, 1
-    white = _white_spectrum(trial_shape, seed, trial_stream)
+    noise = {"white": _white_spectrum(trial_shape, seed, trial_stream),
+             "white2": _white_spectrum(trial_shape, seed, trial_stream + 2) if perforated else None}
+    cur = {"holes": hole_sizes[0], "exponent": FABRIC_EXPONENT if fabric_target else 0.0}
+    cur["stretch"] = fabric_stretch(t, cur["exponent"])
+    cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
 
-    def measure_trial(lam: float, s: float) -> Morphometry:
+    def trial_mask(lam: float, k: float) -> np.ndarray:
+        return _make_mask(noise["white"], trial_shape, trial_crop, voxel, t.bv_tv, lam, k, t.anisotropy,
+                          cur["stretch"], noise["white2"], cur["holes"], cur["hole_stretch"])[0]
+
+    def measure_trial(lam: float, k: float) -> Morphometry:
         t0 = time.perf_counter()
-        mask, lo, hi = _make_mask(white, trial_shape, trial_crop, voxel, t.bv_tv, lam, s, t.anisotropy)
+        mask = trial_mask(lam, k)
         m = measure(mask, spacing, source="synthetic trial block")
-        trials.append({"stage": "full" if use_block else "fit", "wavelength_mm": lam, "shape": s,
-                       "shape_zyx": list(mask.shape), "bv_tv": m.bv_tv, "tb_th_mm": m.tb_th_mm,
-                       "tb_sp_mm": m.tb_sp_mm, "seconds": time.perf_counter() - t0})
+        rec = {"stage": "full" if use_block else "fit", "model": model, "wavelength_mm": lam,
+               ("hole_share" if perforated else "shape"): k, "shape_zyx": list(mask.shape), "bv_tv": m.bv_tv,
+               "tb_th_mm": m.tb_th_mm, "tb_sp_mm": m.tb_sp_mm}
+        if perforated:
+            rec["hole_size"] = cur["holes"]
+        if fabric_target:
+            rec["fabric_exponent"] = cur["exponent"]
+        if t.conn_d_per_mm3 is not None:
+            from bonesph.morphometry.connectivity import measure_connectivity
+
+            m = replace(m, conn_d_per_mm3=measure_connectivity(mask, spacing).conn_d_per_mm3)
+            rec["conn_d_per_mm3"] = m.conn_d_per_mm3
+        rec["seconds"] = time.perf_counter() - t0
+        trials.append(rec)
         return m
 
-    lam0, s0 = _initial_knobs(t)
-    lam, s, jac, best, at_bound = _fit(t, measure_trial, lam0, s0, lambda it: tick())
-    done[0] = _MAX_TRIALS
+    # 1. Tb.Th and Tb.Sp by (lambda, knob); with a Conn.D target, for each hole size in
+    #    turn, keeping the one whose Conn.D comes nearest
+    lam0, s0 = _initial_knobs(t, model)
+    fits = []
+    for hole in hole_sizes:
+        cur["holes"] = hole
+        start = done[0]
+        fit = _fit(t, measure_trial, lam0, s0, lambda it: tick(), model, per_fit)
+        tick(max(0, start + per_fit - done[0]))
+        fits.append((hole, fit))
+        lam0, s0 = fit[0], fit[1]
+        if t.conn_d_per_mm3 is not None and abs(_conn_d_residual(fit[3][3], t)) < math.log(1.1):
+            break  # within 10 %
+    hole, (lam, s, jac, best, at_bound) = min(fits, key=lambda f: _choice_score(f[1], t))
+    cur["holes"] = hole
+    # 2. the fabric: the exponent by a secant search on ln(1 - DA) of the trial block
+    #    (nearly proportional to it), then Tb.Th and Tb.Sp refitted once
+    if fabric_target and t.da > 0.0:
+        from bonesph.morphometry.fabric import measure_fabric
+
+        history = []
+        for _ in range(_DA_STEPS):
+            da = measure_fabric(trial_mask(lam, s), spacing).da
+            trials[-1]["da"] = da
+            history.append((cur["exponent"], math.log(max(1.0 - da, 1e-3))))
+            if abs(da - t.da) <= DA_TOLERANCE:
+                break
+            goal = math.log(1.0 - t.da)
+            (g0, y0), (g1, y1) = history[-2] if len(history) > 1 else (0.0, 0.0), history[-1]
+            slope = (y1 - y0) / (g1 - g0) if abs(g1 - g0) > 1e-9 else y1 / max(g1, 1e-9)
+            if slope >= 0.0:  # DA fell with a stronger stretch: noise; take the proportional model
+                slope = y1 / max(g1, 1e-9)
+            cur["exponent"] = float(np.clip(g1 + (goal - y1) / slope, 0.3, 3.0))
+            cur["stretch"] = fabric_stretch(t, cur["exponent"])
+            cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
+            tick()
+        if len(history) > 1:
+            start = done[0]
+            lam, s, jac, best, at_bound = _fit(t, measure_trial, lam, s, lambda it: tick(), model, per_fit)
+            tick(max(0, start + per_fit - done[0]))
+    done[0] = total[0] - (3 if measure_full else 1)
     tick(0)
-    del white
+    noise.clear()  # the trial noise is no longer needed
+    stretch, exponent, hole_stretch = cur["stretch"], cur["exponent"], cur["hole_stretch"]
+
+    def full_mask(lam: float, k: float):
+        w1 = _white_spectrum(full_pad, seed, 0)
+        w2 = _white_spectrum(full_pad, seed, 2) if perforated else None
+        return _make_mask(w1, full_pad, shape, voxel, t.bv_tv, lam, k, t.anisotropy, stretch, w2, hole, hole_stretch)
+
     refit = False
+    mask, lo, hi = full_mask(lam, s)
+    measured = None
     if use_block:
-        # the trials were the block itself: regenerate the best one (deterministic)
-        white = _white_spectrum(full_pad, seed, 0)
-        mask, lo, hi = _make_mask(white, full_pad, shape, voxel, t.bv_tv, lam, s, t.anisotropy)
-        del white
-        measured = best[3] if measure_full else None
+        # the trials were the block itself: the best one regenerated (deterministic)
+        if measure_full:
+            measured = best[3] if not architecture else _measure_full(mask, spacing, lam, s, trials, True)
         tick(total[0] - done[0])
     else:
-        white = _white_spectrum(full_pad, seed, 0)
-        mask, lo, hi = _make_mask(white, full_pad, shape, voxel, t.bv_tv, lam, s, t.anisotropy)
         tick()
-        measured = None
         if measure_full:
-            del white  # keep the peak low while measuring; regenerated if needed
-            measured = _measure_full(mask, spacing, lam, s, trials)
+            measured = _measure_full(mask, spacing, lam, s, trials, architecture)
             tick()
             r = _residual(measured, t)
-            # at the bound of s only the scale can still be improved
+            # at the bound of the knob only the scale can still be improved
             miss = abs(float(r.mean())) if at_bound else float(np.max(np.abs(r)))
             if miss > REFIT_TOLERANCE:
                 refit = True
                 total[0] += 2
-                lam, s = _correct(lam, s, r, jac, at_bound)
-                white = _white_spectrum(full_pad, seed, 0)
+                lam, s = _correct(lam, s, r, jac, at_bound, model)
                 del mask
-                mask, lo, hi = _make_mask(white, full_pad, shape, voxel, t.bv_tv, lam, s, t.anisotropy)
-                del white
+                mask, lo, hi = full_mask(lam, s)
                 tick()
-                measured = _measure_full(mask, spacing, lam, s, trials)
+                measured = _measure_full(mask, spacing, lam, s, trials, architecture)
                 tick()
             tick(total[0] - done[0])
         else:
-            del white
             tick()
     if at_bound:
         m = measured if measured is not None else best[3]
         warnings.warn(
-            f"synthetic bone: Tb.Th/Tb.Sp = {t.tb_th_mm / t.tb_sp_mm:.3f} at BV/TV {t.bv_tv:g} is beyond the model's "
-            f"reach; closest block: Tb.Th {m.tb_th_mm:.3f} mm (target {t.tb_th_mm:g}), Tb.Sp {m.tb_sp_mm:.3f} mm "
-            f"(target {t.tb_sp_mm:g})", UserWarning, stacklevel=2)
-    q, coupling = _knob_terms(s)
-    knobs = {"wavelength_mm": lam, "shape": s, "band_fraction": q, "gradient_coupling": coupling,
-             "lower_level": lo, "upper_level": hi, "bandwidth": BANDWIDTH, "anisotropy": t.anisotropy,
-             "ratio_reachable": not at_bound, "refit": refit}
-    meta = {"generator": "bonesph.specimen.synthetic", "model": "two-level cut of a Gaussian random field",
+            f"synthetic bone: Tb.Th/Tb.Sp = {t.tb_th_mm / t.tb_sp_mm:.3f} at BV/TV {t.bv_tv:g} is beyond the "
+            f"{model} model's reach; closest block: Tb.Th {m.tb_th_mm:.3f} mm (target {t.tb_th_mm:g}), Tb.Sp "
+            f"{m.tb_sp_mm:.3f} mm (target {t.tb_sp_mm:g})", UserWarning, stacklevel=2)
+    if perforated:
+        knobs = {"model": model, "wavelength_mm": lam, "hole_share": s, "hole_size": hole, "sheet_level": lo,
+                 "hole_level": hi, "bandwidth": BANDWIDTH, "hole_bandwidth": HOLE_BANDWIDTH}
+    else:
+        q, coupling = _knob_terms(s)
+        knobs = {"wavelength_mm": lam, "shape": s, "band_fraction": q, "gradient_coupling": coupling,
+                 "lower_level": lo, "upper_level": hi, "bandwidth": BANDWIDTH}
+    knobs.update(anisotropy=t.anisotropy, ratio_reachable=not at_bound, refit=refit)
+    if fabric_target:
+        knobs.update(fabric_exponent=exponent, stretch=[[float(v) for v in row] for row in stretch])
+    meta = {"generator": "bonesph.specimen.synthetic",
+            "model": ("sheets around the median level of a Gaussian random field, perforated by a second field"
+                      if perforated else "two-level cut of a Gaussian random field"),
             "targets": t.as_dict(), "seed": int(seed), "size_mm": [float(v) for v in size_mm],
             "knobs": dict(knobs), "largest_bone_cluster_fraction": _largest_cluster_fraction(mask)}
-    source = (f"synthetic bone (BV/TV {t.bv_tv:g}, Tb.Th {t.tb_th_mm:g} mm, Tb.Sp {t.tb_sp_mm:g} mm, "
-              f"anisotropy {t.anisotropy:g}, seed {int(seed)})")
+    extra = "" if t.da is None else f", DA {t.da:.3g}"
+    extra += "" if t.conn_d_per_mm3 is None else f", Conn.D {t.conn_d_per_mm3:.3g}/mm^3"
+    source = (f"synthetic bone (BV/TV {t.bv_tv:g}, Tb.Th {t.tb_th_mm:g} mm, Tb.Sp {t.tb_sp_mm:g} mm"
+              + (f", anisotropy {t.anisotropy:g}" if t.da is None else "") + f"{extra}, seed {int(seed)})")
     vol = Volume(data=mask, spacing_mm=spacing, source=source, metadata=meta)
     return SyntheticResult(volume=vol, knobs=knobs, measured=measured, trials=trials)
 
 
-def _measure_full(mask, spacing, lam, s, trials) -> Morphometry:
-    from bonesph.morphometry.metrics import measure
+def _conn_d_residual(m: Morphometry, t: BoneTargets) -> float:
+    """ln((Cd + c0) / (Cd* + c0)), c0 = 5 % of the target (a Conn.D can be <= 0)."""
+    c0 = 0.05 * t.conn_d_per_mm3
+    return math.log(max(m.conn_d_per_mm3 + c0, 1e-3 * c0) / (t.conn_d_per_mm3 + c0))
 
+
+def _choice_score(fit: tuple, t: BoneTargets) -> float:
+    """Which hole size's fit to keep: the Tb.Th/Tb.Sp miss, plus the Conn.D miss (log)."""
+    err, m = fit[3][0], fit[3][3]
+    if t.conn_d_per_mm3 is None:
+        return err
+    return 2.0 * err + abs(_conn_d_residual(m, t))
+
+
+def _measure_full(mask, spacing, lam, s, trials, architecture: bool = False) -> Morphometry:
     t0 = time.perf_counter()
-    m = measure(mask, spacing, source="synthetic block")
-    trials.append({"stage": "full", "wavelength_mm": lam, "shape": s, "shape_zyx": list(mask.shape),
-                   "bv_tv": m.bv_tv, "tb_th_mm": m.tb_th_mm, "tb_sp_mm": m.tb_sp_mm,
-                   "seconds": time.perf_counter() - t0})
+    m = measure(mask, spacing, source="synthetic block", architecture=architecture)
+    rec = {"stage": "full", "wavelength_mm": lam, "shape": s, "shape_zyx": list(mask.shape),
+           "bv_tv": m.bv_tv, "tb_th_mm": m.tb_th_mm, "tb_sp_mm": m.tb_sp_mm}
+    if architecture:
+        rec.update(da=m.da, conn_d_per_mm3=m.conn_d_per_mm3, smi=m.smi)
+    rec["seconds"] = time.perf_counter() - t0
+    trials.append(rec)
     return m
 
 
-def _correct(lam: float, s: float, r: np.ndarray, jac: np.ndarray, at_bound: bool) -> tuple[float, float]:
+def _correct(lam: float, s: float, r: np.ndarray, jac: np.ndarray, at_bound: bool,
+             model: str = "two-cut") -> tuple[float, float]:
     """One Newton step from the full-block residual with the trial fit's Jacobian."""
     step = None
     if not at_bound:
@@ -623,7 +1001,7 @@ def _correct(lam: float, s: float, r: np.ndarray, jac: np.ndarray, at_bound: boo
         step = np.array([-(r[0] + r[1]) / 2.0, 0.0])
     step[0] = float(np.clip(step[0], -0.3, 0.3))
     step[1] = float(np.clip(step[1], -0.2, 0.2))
-    return lam * math.exp(step[0]), float(np.clip(s + step[1], SHAPE_MIN, 1.0))
+    return lam * math.exp(step[0]), float(np.clip(s + step[1], *_KNOB_BOUNDS[model]))
 
 
 def _largest_cluster_fraction(mask: np.ndarray) -> float:

@@ -172,4 +172,10 @@ def test_specimen_cli_pooling_defaults_are_the_librarys():
     synthetic = _cli_defaults("specimen synthetic")
     assert (synthetic["fill_fraction"], synthetic["resin_mm"], synthetic["resin_bottom"]) == \
         (p.fill_fraction, p.resin_mm, p.resin_bottom)
-    assert synthetic["voxel_size"] == DEFAULT_VOXEL_MM
+    # None on the command line: the generated volume's DEFAULT_VOXEL_MM, or with --like the scan's own
+    assert synthetic["voxel_size"] is None
+    from typer.testing import CliRunner
+
+    from bonesph.cli import app
+
+    assert f"{DEFAULT_VOXEL_MM}" in CliRunner().invoke(app, ["specimen", "synthetic", "--help"]).output

@@ -1,0 +1,204 @@
+"""The perforated-sheet model and the fabric of synthetic bone; the twin of a scan.
+
+Blocks of 2.4-3 mm at 0.04 mm (60^3-75^3 voxels): the fit runs on the block itself.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from bonesph.errors import InputError
+from bonesph.specimen.synthetic import (
+    DA_TOLERANCE, BoneTargets, _white_spectrum, gaussian_field, generate, perforated_cut, stretch_matrix, targets_like)
+
+VOXEL = 0.04
+TARGETS = dict(bv_tv=0.22, tb_th_mm=0.14, tb_sp_mm=0.42)
+
+
+def bonesph(*args):
+    return subprocess.run([sys.executable, "-m", "bonesph", *map(str, args)], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_general_stretch_reduces_to_the_axis_aligned_one():
+    """|A k| evaluated with the full quadratic form equals the per-axis product when A is
+    diagonal: the general path (taken for any off-diagonal term, here 1e-9) agrees with the
+    diagonal path to float32 rounding of k^2 (relative 1e-6 on |k|; the field is a sum
+    of ~1e5 modes of unit variance, so 1e-4 of its standard deviation)."""
+    shape = (32, 32, 32)
+    white = _white_spectrum(shape, 5, 0)
+    a = stretch_matrix(anisotropy=1.7)
+    b = a.copy()
+    b[0, 1] = b[1, 0] = 1e-9
+    fa = gaussian_field(white, shape, 0.05, 0.5, stretch=a)
+    fb = gaussian_field(white, shape, 0.05, 0.5, stretch=b)
+    assert np.max(np.abs(fa - fb)) < 1e-4 * fa.std()
+
+
+def test_stretch_along_a_rotated_axis_is_the_rotated_field():
+    """A stretch along x is a stretch along z with the axes exchanged: with the white noise
+    transposed the same way, the two fields agree to float32 rounding."""
+    shape = (40, 40, 40)
+    rng = np.random.default_rng(2)
+    import scipy.fft as sfft
+
+    w = rng.standard_normal(shape).astype(np.float32)
+    fz = gaussian_field(sfft.rfftn(w), shape, 0.05, 0.5, stretch=stretch_matrix(anisotropy=2.0))
+    ax = stretch_matrix(fabric=(2.0, 1.0, 1.0), directions=np.eye(3))  # a = 2 along x
+    fx = gaussian_field(sfft.rfftn(np.ascontiguousarray(w.transpose(2, 1, 0))), shape, 0.05, 0.5, stretch=ax)
+    assert np.max(np.abs(fx - fz.transpose(2, 1, 0))) < 1e-4 * fz.std()
+
+
+def test_perforated_cut_hits_bv_tv_exactly_and_keeps_out_of_the_holes():
+    rng = np.random.default_rng(0)
+    f1 = rng.standard_normal((30, 30, 30)).astype(np.float32)
+    f2 = rng.standard_normal((30, 30, 30)).astype(np.float32)
+    mask, u, v = perforated_cut(f1, f2, 0.2, 0.3)
+    assert mask.sum() == round(0.2 * mask.size)  # order statistics: exact to the voxel
+    assert not np.any(mask & (f2 >= v * f2.std()))  # no bone where the holes are
+    assert np.mean(f2 >= v * f2.std()) == pytest.approx(0.3, abs=1e-3)
+
+
+@pytest.fixture(scope="module")
+def oblique():
+    """DA 0.45 with the main direction along (1, 1, 0)/sqrt(2), in a 3 mm cube."""
+    t = BoneTargets(**TARGETS, da=0.45, main_direction=(1.0, 1.0, 0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return t, generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+
+
+def test_fabric_target_met_with_its_main_direction(oblique):
+    t, r = oblique
+    m = r.measured
+    assert r.knobs["model"] == "perforated"
+    assert abs(m.bv_tv - t.bv_tv) < 0.005
+    # the fit runs on the block itself: lengths within the 3 % refit tolerance, DA within the search's 0.02
+    assert m.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
+    assert m.tb_sp_mm == pytest.approx(t.tb_sp_mm, rel=0.05)
+    assert abs(m.da - t.da) <= DA_TOLERANCE + 1e-9
+    main = np.array(m.fabric_eigenvectors[0])
+    # an isotropic block's "main direction" is random; at DA 0.45 it is the asked one within ~15 degrees
+    assert abs(main @ np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)) > np.cos(np.radians(15))
+    assert r.volume.metadata["largest_bone_cluster_fraction"] > 0.9  # perforated sheets stay one piece
+
+
+def test_same_seed_same_twin(oblique):
+    t, r = oblique
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+    assert np.array_equal(again.volume.data, r.volume.data)
+
+
+def test_targets_like_copies_the_fabric(oblique):
+    _, r = oblique
+    t = targets_like(r.measured)
+    assert t.da == pytest.approx(r.measured.da)
+    assert np.allclose(t.fabric()[1][0], r.measured.fabric_eigenvectors[0])
+    assert t.conn_d_per_mm3 is None and targets_like(r.measured, conn_d=True).conn_d_per_mm3 > 0
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(da=0.95), r"outside \[0, 0.9\]"),
+    (dict(da=0.3, anisotropy=2.0), "both an anisotropy"),
+    (dict(conn_d_per_mm3=-4.0), "not positive"),
+    (dict(da=0.3, main_direction=(0.0, 0.0, 0.0)), "not a vector"),
+    (dict(fabric_eigenvalues=(0.2, 0.3, -0.5), fabric_eigenvectors=np.eye(3)), "positive"),
+])
+def test_bad_architecture_targets_name_the_limit(kw, words):
+    with pytest.raises(InputError, match=words) as exc:
+        BoneTargets(**TARGETS, **kw)
+    assert exc.value.fix
+
+
+def test_conn_d_target_needs_the_perforated_model():
+    with pytest.raises(InputError, match="perforated"):
+        generate(BoneTargets(**TARGETS, conn_d_per_mm3=20.0), size_mm=(3, 3, 3), voxel_size_mm=VOXEL, model="two-cut")
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def _scan_volume(oblique) -> np.ndarray:
+    """A greyscale 'scan' (uint8, marrow 20, bone 180) of the oblique block's 60^3 corner."""
+    return np.where(oblique[1].volume.data[:60, :60, :60], 180, 20).astype(np.uint8)
+
+
+def _write(fmt: str, grey: np.ndarray, tmp_path):
+    if fmt == "nrrd":
+        import SimpleITK as sitk
+
+        img = sitk.GetImageFromArray(grey)
+        img.SetSpacing((VOXEL,) * 3)
+        p = tmp_path / "scan.nrrd"
+        sitk.WriteImage(img, str(p))
+        return p, []
+    if fmt == "tiff":
+        import tifffile
+
+        folder = tmp_path / "slices"
+        folder.mkdir()
+        for k, sl in enumerate(grey):
+            tifffile.imwrite(folder / f"s{k:03d}.tif", sl)
+        return folder, ["--voxel-size", VOXEL]
+    from scipy.io import savemat
+
+    p = tmp_path / "scan.mat"
+    savemat(p, {"f": grey})
+    return p, ["--voxel-size", VOXEL, "--variable", "f"]
+
+
+@pytest.mark.parametrize("fmt", ["nrrd", "tiff", "mat"])
+def test_twin_of_a_scan_from_every_format(fmt, oblique, tmp_path):
+    grey = _scan_volume(oblique)
+    path, extra = _write(fmt, grey, tmp_path)
+    twin, out = tmp_path / "twin.nrrd", tmp_path / "twin.h5"
+    r = bonesph("specimen", "synthetic", "--like", path, *extra, "--threshold", 100, "--seed", 2,
+                "--volume-out", twin, "--out", out, "--pool", 3, "--resin-mm", 0)
+    assert r.returncode == 0, r.stderr
+    import SimpleITK as sitk
+
+    img = sitk.ReadImage(str(twin))
+    arr = sitk.GetArrayFromImage(img)
+    assert arr.dtype == np.uint8 and set(np.unique(arr)) == {0, 255}
+    assert arr.shape == grey.shape  # same size and voxel as the scan
+    assert img.GetSpacing() == pytest.approx((VOXEL,) * 3)
+    mt = json.loads(bonesph("morphometry", twin, "--threshold", 128, "--json").stdout)
+    ms = json.loads(bonesph("morphometry", path, *extra, "--threshold", 100, "--json").stdout)
+    assert mt["bv_tv"] == pytest.approx(ms["bv_tv"], abs=0.005)
+    assert mt["tb_th_mm"] == pytest.approx(ms["tb_th_mm"], rel=0.1)
+    assert mt["tb_sp_mm"] == pytest.approx(ms["tb_sp_mm"], rel=0.1)
+    assert abs(mt["da"] - ms["da"]) <= 0.05
+    info = json.loads(bonesph("specimen", "info", out, "--json").stdout)
+    assert info["provenance"]["twin_of"]["voxel_size_mm"] == pytest.approx(VOXEL)
+
+
+def test_twin_bad_input_stops_with_the_limit(tmp_path):
+    from scipy.io import savemat
+
+    empty = tmp_path / "empty.mat"
+    savemat(empty, {"f": np.full((40, 40, 40), 20, np.uint8)})
+    r = bonesph("specimen", "synthetic", "--like", empty, "--voxel-size", 0.04, "--threshold", 100,
+                "--out", tmp_path / "a.h5")
+    assert r.returncode == 2 and "above the largest value" in r.stderr
+    r = bonesph("specimen", "synthetic", "--like", empty, "--voxel-size", 0.04, "--window", 10, 30,
+                "--out", tmp_path / "a.h5")  # all bone
+    assert r.returncode == 2 and "all bone" in r.stderr
+    dense = np.full((40, 40, 40), 180, np.uint8)
+    dense[::8, ::8, :] = 20
+    dense[:, ::8, ::8] = 20
+    p = tmp_path / "dense.mat"
+    savemat(p, {"f": dense})
+    r = bonesph("specimen", "synthetic", "--like", p, "--voxel-size", 0.04, "--threshold", 100,
+                "--out", tmp_path / "b.h5")
+    assert r.returncode == 2 and "BV/TV" in r.stderr and "0.7" in r.stderr
+    r = bonesph("specimen", "synthetic", "--like", p, "--voxel-size", 0.04, "--bv-tv", 0.2, "--out", tmp_path / "c.h5")
+    assert r.returncode == 2 and "--like takes the targets" in r.stderr
+    assert not any((tmp_path / n).exists() for n in ("a.h5", "b.h5", "c.h5"))
