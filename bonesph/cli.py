@@ -127,6 +127,10 @@ def specimen_synthetic_cmd(
                                            "(through the perforations' size)."),
     match_conn_d: bool = typer.Option(False, "--match-conn-d", help="With --like: also match the scan's Conn.D "
                                       "(the twins become more rod-like and softer; docs/synthetic.md)."),
+    fabric: str = typer.Option("stiffness", "--fabric", help="stiffness: the stretch that meets the MIL DA, "
+                               "strengthened so the stiffness is as anisotropic as real bone of that fabric (the "
+                               "twin's DA comes out about 0.2 higher); mil: the twin's DA within 0.02 of the "
+                               "target (its stiffness less anisotropic than real bone's; docs/synthetic.md)."),
     model: Optional[str] = typer.Option(None, "--model", help="perforated (sheets perforated by a second field; "
                                         "the default with a fabric or Conn.D target) or two-cut (the level cut of "
                                         "one field; the default otherwise)."),
@@ -182,7 +186,8 @@ def specimen_synthetic_cmd(
         voxel_size = DEFAULT_VOXEL_MM if voxel_size is None else voxel_size
         scan = None
     with _progress("generating bone") as update:
-        result = generate(targets, size_mm=size, voxel_size_mm=voxel_size, seed=seed, progress=update, model=model)
+        result = generate(targets, size_mm=size, voxel_size_mm=voxel_size, seed=seed, progress=update, model=model,
+                          fabric=fabric)
     vol = result.volume
     if volume_out is not None:
         from bonesph.io.readers import write_nrrd

@@ -131,6 +131,14 @@ MODELS = ("two-cut", "perforated")
 #: Fabric exponent gamma of the first trial: stretch a_i = m_i^(-gamma/2) (measured: the
 #: level cut and the voxels damp the affine prediction gamma = 1 to about 1/1.3) [-].
 FABRIC_EXPONENT = 1.3
+#: Fabric matches: 'mil' (the block's MIL DA = the target's) or 'stiffness' (the stretch
+#: exponent found for the MIL DA times MECHANICAL_FABRIC_FACTOR).
+FABRIC_MATCHES = ("stiffness", "mil")
+#: Stretch exponent over the MIL-matched one that gives the real bone's mechanical
+#: anisotropy: at the MIL DA of 11 femoral cubes the twins' max/min of C11, C22, C33 was
+#: 1.34 against the cubes' 1.72 (median); with the exponent 2.2 (about 1.7x the MIL-matched
+#: 1.3) it was 1.67, with DA 0.18 above the cubes' (docs/synthetic.md) [-].
+MECHANICAL_FABRIC_FACTOR = 1.7
 #: DA miss of the trial block the fabric exponent's search stops at [-].
 DA_TOLERANCE = 0.02
 _DA_STEPS = 4
@@ -317,13 +325,14 @@ class SyntheticResult:
     trials: list = field(default_factory=list)
 
 
-#: DA = a + b BV/TV over the 127 real femoral cubes (benchmarks/results/fabric_fit.md).
-DA_FIT = (None, None)
+#: DA = a + b BV/TV over the 128 real femoral cube images (benchmarks/results/fabric_fit.md:
+#: r = -0.03, residual sd 0.097: DA is about 0.54 whatever the BV/TV).
+DA_FIT = (0.5472, -0.0250)
 
 
 def specimen_da(bv_tv: float) -> float:
     """The default DA of a synthetic specimen with no measured fabric: the straight line
-    fitted to BV/TV over the 127 real femoral cubes of ../shared/data/femur_cubes
+    fitted to BV/TV over the 128 real femoral cube images of ../shared/data/femur_cubes
     (:data:`DA_FIT`, benchmarks/fabric_fit.py), clipped to [0, DA_MAX]. The study's six
     specimens get it with the main direction along z, the femoral-neck axis they were cut
     and indented along."""
@@ -751,7 +760,8 @@ def _check_geometry(targets: BoneTargets, size_mm, voxel_mm: float) -> tuple[int
 
 def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel_size_mm: float = DEFAULT_VOXEL_MM,
              seed: int = 0, progress: Optional[ProgressCallback] = None,
-             measure_full: bool = True, model: Optional[str] = None) -> SyntheticResult:
+             measure_full: bool = True, model: Optional[str] = None,
+             fabric: str = "stiffness") -> SyntheticResult:
     """Generate a synthetic trabecular bone block with the target morphometry.
 
     Args:
@@ -772,6 +782,13 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             targets hold a fabric or a Conn.D, else the two-level cut (as before the
             perforated model existed, so earlier blocks are reproduced bit for bit).
 
+        fabric: how a fabric target is met: 'stiffness' (default: the stretch that meets
+            the MIL DA, strengthened by :data:`MECHANICAL_FABRIC_FACTOR`, so that the
+            stiffness is as anisotropic as real bone of that fabric; the block's DA then
+            comes out above the target, about 0.2 on femoral cubes) or 'mil' (the
+            block's DA within 0.02 of the target; its stiffness less anisotropic than
+            the real bone's).
+
     Returns:
         The :class:`SyntheticResult` (volume, knobs, measured morphometry, trials).
 
@@ -791,6 +808,8 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
         model = "perforated" if architecture else "two-cut"
     if model not in MODELS:
         raise InputError(f"synthetic model {model!r} is unknown", f"choose one of {', '.join(MODELS)}")
+    if fabric not in FABRIC_MATCHES:
+        raise InputError(f"fabric match {fabric!r} is unknown", f"choose one of {', '.join(FABRIC_MATCHES)}")
     if model == "two-cut" and t.conn_d_per_mm3 is not None:
         raise InputError("a Conn.D target needs the perforated-sheet model (the two-level cut has no knob left "
                          "for it)", "leave out --conn-d, or use --model perforated")
@@ -891,7 +910,12 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             cur["stretch"] = fabric_stretch(t, cur["exponent"])
             cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
             tick()
-        if len(history) > 1:
+        mil_exponent = cur["mil_exponent"] = cur["exponent"]
+        if fabric == "stiffness":
+            cur["exponent"] = mil_exponent * MECHANICAL_FABRIC_FACTOR
+            cur["stretch"] = fabric_stretch(t, cur["exponent"])
+            cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
+        if len(history) > 1 or fabric == "stiffness":
             start = done[0]
             lam, s, jac, best, at_bound = _fit(t, measure_trial, lam, s, lambda it: tick(), model, per_fit)
             tick(max(0, start + per_fit - done[0]))
@@ -948,7 +972,7 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
                  "lower_level": lo, "upper_level": hi, "bandwidth": BANDWIDTH}
     knobs.update(anisotropy=t.anisotropy, ratio_reachable=not at_bound, refit=refit)
     if fabric_target:
-        knobs.update(fabric_exponent=exponent, stretch=[[float(v) for v in row] for row in stretch])
+        knobs.update(fabric_match=fabric, fabric_exponent=exponent, mil_fabric_exponent=cur.get("mil_exponent"), stretch=[[float(v) for v in row] for row in stretch])
     meta = {"generator": "bonesph.specimen.synthetic",
             "model": ("sheets around the median level of a Gaussian random field, perforated by a second field"
                       if perforated else "two-level cut of a Gaussian random field"),

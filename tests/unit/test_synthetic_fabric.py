@@ -15,7 +15,7 @@ import pytest
 
 from bonesph.errors import InputError
 from bonesph.specimen.synthetic import (
-    DA_TOLERANCE, BoneTargets, _white_spectrum, gaussian_field, generate, perforated_cut, stretch_matrix, targets_like)
+    DA_TOLERANCE, MECHANICAL_FABRIC_FACTOR, BoneTargets, _white_spectrum, gaussian_field, generate, perforated_cut, stretch_matrix, targets_like)
 
 VOXEL = 0.04
 TARGETS = dict(bv_tv=0.22, tb_th_mm=0.14, tb_sp_mm=0.42)
@@ -67,11 +67,26 @@ def test_perforated_cut_hits_bv_tv_exactly_and_keeps_out_of_the_holes():
 
 @pytest.fixture(scope="module")
 def oblique():
-    """DA 0.45 with the main direction along (1, 1, 0)/sqrt(2), in a 3 mm cube."""
+    """DA 0.45 with the main direction along (1, 1, 0)/sqrt(2), in a 3 mm cube, the MIL DA matched."""
     t = BoneTargets(**TARGETS, da=0.45, main_direction=(1.0, 1.0, 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return t, generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+        return t, generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1, fabric="mil")
+
+
+def test_stiffness_fabric_match_stretches_further(oblique):
+    """The default 'stiffness' match multiplies the MIL-matched exponent by
+    MECHANICAL_FABRIC_FACTOR: a stronger stretch, so a larger DA than the target, with
+    the lengths still met."""
+    t, mil = oblique
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+    assert r.knobs["fabric_match"] == "stiffness"
+    assert r.knobs["fabric_exponent"] == pytest.approx(MECHANICAL_FABRIC_FACTOR * r.knobs["mil_fabric_exponent"])
+    assert r.measured.da > mil.measured.da + 0.05
+    assert r.measured.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
+    assert r.measured.tb_sp_mm == pytest.approx(t.tb_sp_mm, rel=0.05)
 
 
 def test_fabric_target_met_with_its_main_direction(oblique):
@@ -93,8 +108,16 @@ def test_same_seed_same_twin(oblique):
     t, r = oblique
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        again = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+        again = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1, fabric="mil")
     assert np.array_equal(again.volume.data, r.volume.data)
+
+
+def test_specimen_da_is_the_femoral_fit():
+    """DA(BV/TV) of the 128 femoral cube images (benchmarks/results/fabric_fit.md): nearly flat at ~0.54."""
+    from bonesph.specimen.synthetic import DA_FIT, specimen_da
+
+    assert specimen_da(0.2) == pytest.approx(DA_FIT[0] + 0.2 * DA_FIT[1])
+    assert 0.45 < specimen_da(0.1) < 0.65 and 0.45 < specimen_da(0.4) < 0.65
 
 
 def test_targets_like_copies_the_fabric(oblique):
@@ -160,7 +183,7 @@ def test_twin_of_a_scan_from_every_format(fmt, oblique, tmp_path):
     grey = _scan_volume(oblique)
     path, extra = _write(fmt, grey, tmp_path)
     twin, out = tmp_path / "twin.nrrd", tmp_path / "twin.h5"
-    r = bonesph("specimen", "synthetic", "--like", path, *extra, "--threshold", 100, "--seed", 2,
+    r = bonesph("specimen", "synthetic", "--like", path, *extra, "--threshold", 100, "--seed", 2, "--fabric", "mil",
                 "--volume-out", twin, "--out", out, "--pool", 3, "--resin-mm", 0)
     assert r.returncode == 0, r.stderr
     import SimpleITK as sitk
@@ -178,6 +201,24 @@ def test_twin_of_a_scan_from_every_format(fmt, oblique, tmp_path):
     assert abs(mt["da"] - ms["da"]) <= 0.05
     info = json.loads(bonesph("specimen", "info", out, "--json").stdout)
     assert info["provenance"]["twin_of"]["voxel_size_mm"] == pytest.approx(VOXEL)
+
+
+def test_specimen_row_gets_the_default_fabric(tmp_path):
+    from pathlib import Path
+
+    from bonesph.specimen.synthetic import specimen_da
+
+    table = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "specimens.csv"
+    if not table.exists():
+        pytest.skip("needs ../shared/data/specimens.csv")
+    out = tmp_path / "s1.h5"
+    r = bonesph("specimen", "synthetic", "--specimen", 1, "--size", 2.5, 2.5, 2.5, "--voxel-size", 0.05,
+                "--pool", 2, "--resin-mm", 0, "--out", out)
+    assert r.returncode == 0, r.stderr
+    prov = json.loads(bonesph("specimen", "info", out, "--json").stdout)["provenance"]
+    assert prov["targets"]["da"] == pytest.approx(specimen_da(prov["targets"]["bv_tv"]))
+    assert prov["targets"]["fabric_eigenvectors"][0] == pytest.approx([0.0, 0.0, 1.0])  # main direction z
+    assert prov["generator_knobs"]["model"] == "perforated"
 
 
 def test_twin_bad_input_stops_with_the_limit(tmp_path):
