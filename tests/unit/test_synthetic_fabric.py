@@ -178,7 +178,9 @@ def _write(fmt: str, grey: np.ndarray, tmp_path):
     return p, ["--voxel-size", VOXEL, "--variable", "f"]
 
 
-@pytest.mark.parametrize("fmt", ["nrrd", "tiff", "mat"])
+# NRRD in the default run; the TIFF stack and the .mat cube (same code after reading) in the slow set
+@pytest.mark.parametrize("fmt", ["nrrd", pytest.param("tiff", marks=pytest.mark.slow),
+                                 pytest.param("mat", marks=pytest.mark.slow)])
 def test_twin_of_a_scan_from_every_format(fmt, oblique, tmp_path):
     grey = _scan_volume(oblique)
     path, extra = _write(fmt, grey, tmp_path)
