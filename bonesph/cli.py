@@ -119,7 +119,7 @@ def specimen_synthetic_cmd(
     tb_sp: Optional[float] = typer.Option(None, "--tb-sp", help="Target trabecular separation Tb.Sp [mm]."),
     da: Optional[float] = typer.Option(None, "--da", help="Target degree of anisotropy DA = 1 - lambda_min / "
                                        "lambda_max of the MIL fabric [-] (with --specimen: the fit to BV/TV "
-                                       "of 127 femoral cubes unless given; docs/synthetic.md)."),
+                                       "of 128 femoral cube images unless given; docs/synthetic.md)."),
     main_direction: tuple[float, float, float] = typer.Option((0.0, 0.0, 1.0), "--main-direction",
                                                              help="Main trabecular direction X Y Z for --da "
                                                              "(default z, the indentation axis)."),
