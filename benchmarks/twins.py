@@ -167,7 +167,14 @@ def summarise() -> str:
              "Both sides through bonesph stiffness at its defaults (kubc, pool 2, partial pooling, second-order "
              "correction); voxel 0.02 mm, real cubes segmented at f >= 63. Twins: "
              "`bonesph.specimen.synthetic.generate(targets_like(real))`, the perforated-sheet model matched to "
-             "BV/TV, Tb.Th, Tb.Sp and the MIL fabric (eigenvalues and eigenvectors).", ""]
+             "BV/TV, Tb.Th, Tb.Sp and the MIL fabric (eigenvalues and eigenvectors) with the default fabric match "
+             "'stiffness' (the MIL-matched stretch exponent x 1.7, fitted on 11 of these cubes).", ""]
+    for seed in seeds:
+        sub = [r for r in ok if r["seed"] == seed]
+        med = [np.median([r["C"][k][k] / real[r["name"]][k][k] for r in sub]) for k in range(3)]
+        lines.append(f"- seed {seed} alone ({len(sub)} cubes): median twin/real C11 {med[0]:.3f}, C22 {med[1]:.3f}, "
+                     f"C33 {med[2]:.3f}")
+    lines += ["", "All twins together:", ""]
     lines += ["| term | n | median twin/real | IQR | 5-95 % | Pearson r (twin vs real) |", "|---|---|---|---|---|---|"]
     table = {}
     for k, term in enumerate(TERMS):
@@ -230,6 +237,10 @@ def _plot(table, an_t, an_r, ok) -> None:
         tw, re, ratio = table[term]
         ax[0].loglog(re, tw, ".", color=colour, alpha=0.6, label=term)
         ax[1].plot(vf, ratio, ".", color=colour, alpha=0.6, label=term)
+    from matplotlib.ticker import NullFormatter
+
+    ax[0].xaxis.set_minor_formatter(NullFormatter())
+    ax[0].yaxis.set_minor_formatter(NullFormatter())
     lim = [min(table["C33"][1].min(), table["C33"][0].min()) * 0.8, max(table["C11"][1].max(), 0.3)]
     ax[0].plot(lim, lim, "k-", lw=0.8)
     ax[0].set(xlabel="real cube C_ii / E_tissue", ylabel="twin C_ii / E_tissue", title="normal stiffness")

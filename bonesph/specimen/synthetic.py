@@ -20,7 +20,8 @@ tenth of its Conn.D; matching the fabric as well, broader spectra, a union of tw
 systems (Conn.D matched), SMI matching or uniform-thickness sheets each left them
 0.65-0.85x as stiff or missed Tb.Th by 10-16 %, while perforated sheets met BV/TV,
 Tb.Th, Tb.Sp, DA and SMI together and came within 0.88-0.96x in the mean of C11, C22,
-C33 (benchmarks/twins.py for all 127 cubes).
+C33. With the stiffness fabric match (``fabric='stiffness'``) the twins of all 127
+cubes had median twin/real C11, C22, C33 of 0.91, 1.00, 0.92 (benchmarks/twins.py).
 
 The two-level cut:
 
