@@ -314,9 +314,9 @@ def specimen_export_cmd(
 
 def _check_segmentation_options(window, otsu: bool, threshold) -> None:
     """Refuse two ways of segmenting before any file is read."""
-    given = [n for n, v in (("--window", window), ("--otsu", otsu or None), ("--threshold", threshold)) if v is not None]
-    if len(given) > 1:
-        raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
+    from bonesph.specimen.segmentation import check_one_segmentation
+
+    check_one_segmentation(window, otsu, threshold)
 
 
 def _segmentation_from_options(vol, window, otsu: bool, threshold):

@@ -71,6 +71,18 @@ def window_mask(data: np.ndarray, seg: Segmentation) -> np.ndarray:
     return (data >= seg.lo) & (data <= seg.hi)
 
 
+def check_one_segmentation(window, otsu: bool, threshold) -> None:
+    """Refuse more than one of --window, --otsu and --threshold (before any file is read).
+
+    Raises:
+        InputError: two or three of them were given.
+    """
+    given = [name for name, v in (("--window", window), ("--otsu", otsu or None), ("--threshold", threshold))
+             if v is not None]
+    if len(given) > 1:
+        raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
+
+
 def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None = None,
                          otsu: bool = False, threshold: float | None = None) -> Segmentation:
     """Turn the user's choice into a concrete window, checking it against the data.
@@ -88,10 +100,7 @@ def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None =
         InputError: more than one choice, or none for greyscale data, a window or
             threshold outside the data range, or a reversed window.
     """
-    given = [name for name, v in (("--window", window), ("--otsu", otsu or None), ("--threshold", threshold))
-             if v is not None]
-    if len(given) > 1:
-        raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
+    check_one_segmentation(window, otsu, threshold)
     if volume.is_binary:
         return Segmentation(lo=1, hi=1, method="binary")
     data = volume.data
