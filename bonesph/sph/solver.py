@@ -20,11 +20,22 @@ class SolverError(RuntimeError):
     """The run cannot go on: NaN, escaping particles, an unstable time step."""
 
 
+#: the contact spring's step over cfl x sqrt(m/k): leapfrog's limit for a spring alone,
+#: dt < 2 sqrt(m/k) (was 1, a fifth of it: on the c1 punch block that limited the step
+#: to 0.68 of the wave-speed step, benchmarks/peer_c1.py)
+SPRING_STEP_FACTOR = 2.0
+
+
 def stable_time_step(model: Model, state: State) -> float:
     """dt = cfl h / (c_max + |v|_max), also below the contact spring's limit [s].
 
-    The penalty spring k on the lightest particle m has period 2 pi sqrt(m/k); the
-    step is kept below 0.3 sqrt(m/k) (a tenth of a period at cfl = 0.3).
+    The penalty spring k on the lightest particle m alone is stable under leapfrog for
+    dt < 2 sqrt(m/k); the step is kept below cfl x that, the same share of its limit as
+    the wave-speed step keeps of the material's (measured: an elastic lattice goes
+    unstable at cfl 1.0; benchmarks/stable_step.py). Both limits taken at once, the
+    frequencies add in squares (omega^2 <= omega_material^2 + k/m), so the smaller of
+    the two steps is within sqrt(2) of the combined bound: at cfl 0.3 a step is 0.42 of
+    the critical one at worst.
     """
     from bonesph.sph.backends import cpu_loops
 
@@ -39,7 +50,7 @@ def stable_step_for(model: Model, vmax: float) -> float:
     dt = s.cfl * model.h / (model.c_max + vmax)
     k = model.loading.contact_stiffness_n_per_mm
     if model.loading.indenter is not None and k > 0:
-        dt = min(dt, s.cfl * math.sqrt(model.m_min / k))
+        dt = min(dt, SPRING_STEP_FACTOR * s.cfl * math.sqrt(model.m_min / k))
     return dt
 
 
