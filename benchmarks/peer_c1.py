@@ -55,10 +55,9 @@ def run_c1(*, hold_transits: float = 3.0, cfl: float = 0.3, dtype: str = "float6
     from dataclasses import replace
 
     from bonesph.sph.indenters import Indenter
+    from bonesph.sph.materials import elastic
     from bonesph.sph.model import Loading
     from bonesph.sph.step import Stepper, make_stepper
-
-    from bonesph.sph.materials import elastic
     from bonesph.verification.setups import lattice
 
     a = AR * DX
