@@ -4,8 +4,9 @@
 # rich, typer, pytest). Runs from the repository root; writes into $OUT (or ./gpu_out).
 #   1. the CUDA-simulator-free GPU test: CPU vs GPU states on a small indentation
 #   2. bonesph verify --quick on the CPU and on the GPU, compared case by case
-#   3. the throughput benchmark on the GPU
-# Budget: about 5 minutes.
+#   3. the throughput benchmark on the GPU (pairs/s; the projected study-size run)
+#   4. the c1 peer block (benchmarks/peer_c1.py) on the GPU and on the CPU: forces, steps/s
+# Budget: about 7 minutes.
 set -uo pipefail
 OUT="${OUT:-gpu_out}"
 mkdir -p "$OUT"
@@ -33,3 +34,18 @@ PY
 timeout 200 python3 benchmarks/throughput.py --device cuda --sizes 100000 300000 1000000 --steps 20 --json \
     > "$OUT/throughput_gpu.json" 2> "$OUT/throughput_gpu.err"
 cat "$OUT/throughput_gpu.json"
+timeout 120 python3 benchmarks/peer_c1.py --device cuda --json > "$OUT/peer_c1_gpu.json" 2> "$OUT/peer_c1_gpu.err"
+timeout 120 python3 benchmarks/peer_c1.py --device cpu --json > "$OUT/peer_c1_cpu.json" 2> "$OUT/peer_c1_cpu.err"
+python3 - "$OUT" <<'PY' | tee "$OUT/peer_c1_compare.txt"
+import json, sys
+out = sys.argv[1]
+try:
+    g = json.load(open(f"{out}/peer_c1_gpu.json"))[0]
+    c = json.load(open(f"{out}/peer_c1_cpu.json"))[0]
+except Exception as e:  # noqa: BLE001
+    print("c1 comparison unavailable:", e); sys.exit(0)
+for r in (c, g):
+    print(f"{r['code']:16s} steps {r['steps']} wall {r['wall_s']:.1f} s  {r['particle_steps_per_s']:.3e} particle-steps/s"
+          f"  F {r['force_n']:.6g} N  K/(2 a_eff E*) {r['ratio']:.4f}")
+print(f"GPU vs CPU force rel diff {abs(g['force_n'] - c['force_n']) / abs(c['force_n']):.2e}")
+PY

@@ -4,7 +4,7 @@ d = 0.03 a = 0.024 mm over 20 P-wave transits of the height, then held; prints t
 table's row (steps, wall, particle-steps/s, K / (2 a_eff E*) against the FE's 1.419).
 
     python benchmarks/peer_c1.py [--hold-transits 3] [--lammps-log log.lammps]
-                                 [--cfl 0.3] [--dtype float64] [--json]
+                                 [--cfl 0.3] [--dtype float64] [--device cpu|cuda] [--json]
 
 The punch is bonesph's own: an SDF flat cylinder with penalty contact, so the particles
 under it are pushed, not driven; the stiffness is read, as the FE prescribes the surface's
@@ -50,7 +50,7 @@ def _model(nx: int, nz: int, *, cfl: float, dtype: str, damping: float = 0.0, lo
 
 
 def run_c1(*, hold_transits: float = 3.0, cfl: float = 0.3, dtype: str = "float64",
-           stiffness_factor: float = 2.0, nx: int = NX, nz: int = NZ) -> dict:
+           stiffness_factor: float = 2.0, nx: int = NX, nz: int = NZ, device: str = "cpu") -> dict:
     """The c1 indentation; returns its row (steps, wall_s, particle_steps_per_s, ratio, ...)."""
     from dataclasses import replace
 
@@ -81,12 +81,13 @@ def run_c1(*, hold_transits: float = 3.0, cfl: float = 0.3, dtype: str = "float6
     # warm-up: compile (or load from the cache) every loop on a small block
     w, _ = _model(6, 4, cfl=cfl, dtype=dtype, loading=replace(lo, indenter=Indenter.flat(
         diameter_mm=0.3, centre_xy=(0.3, 0.3), tip_z=0.0), fixed=np.arange(36)))
-    ws = make_stepper(w)
+    ws = make_stepper(w, device=device)
     for _ in range(3):
         ws.step()
+    ws.download()
 
     t0 = time.perf_counter()
-    stp = make_stepper(model)
+    stp = make_stepper(model, device=device)
     st = stp.state
     steps_load = 0
     while st.indenter_offset_mm < d:
@@ -96,26 +97,26 @@ def run_c1(*, hold_transits: float = 3.0, cfl: float = 0.3, dtype: str = "float6
     # fixed base: omega_1 = pi c / (2 H)); the damping's work is booked in the ledger
     damping = 0.5 * math.pi * cp / (2 * H)
     held = replace(model, settings=replace(model.settings, damping_per_s=damping))
-    stp = Stepper(held, stp.state, "cpu", stp.workspace)
+    stp = Stepper(held, stp.download(), device, stp.workspace)
     t_hold = st.t + hold_transits * H / cp
     forces, steps_hold = [], 0
     while stp.state.t < t_hold:
         stp.step()
         steps_hold += 1
         forces.append(stp.state.indenter_force_n)
+    st = stp.download()
     wall = time.perf_counter() - t0
-    st = stp.state
     F = float(np.mean(forces[-max(1, len(forces) // 4):]))
     touching = np.abs(st.f_contact).sum(axis=1) > 0
     d_surf = float((st.x[touching, 2] - model.x0[touching, 2]).mean())
     e_star = E / (1 - NU**2)
     steps = steps_load + steps_hold
-    return {"code": "bonesph", "particles": n, "steps": steps, "steps_load": steps_load, "steps_hold": steps_hold,
+    return {"code": f"bonesph ({device})", "particles": n, "steps": steps, "steps_load": steps_load, "steps_hold": steps_hold,
             "wall_s": wall, "particle_steps_per_s": n * steps / wall, "force_n": F, "d_surf_mm": d_surf,
             "punch_mm": float(st.indenter_offset_mm), "a_eff_mm": a_eff, "n_top": n_top,
             "ratio": F / d_surf / (2 * a_eff * e_star), "ratio_punch_travel": F / d / (2 * a_eff * e_star),
             "dt_s": float(st.dt), "cfl": cfl, "dtype": dtype, "hold_transits": hold_transits,
-            "stiffness_factor": stiffness_factor}
+            "stiffness_factor": stiffness_factor, "device": device}
 
 
 def read_lammps_log(path: Path) -> dict:
@@ -149,11 +150,12 @@ def main() -> None:
     ap.add_argument("--cfl", type=float, default=0.3)
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--stiffness-factor", type=float, default=2.0)
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     ap.add_argument("--lammps-log", type=Path, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     row = run_c1(hold_transits=args.hold_transits, cfl=args.cfl, dtype=args.dtype,
-                 stiffness_factor=args.stiffness_factor)
+                 stiffness_factor=args.stiffness_factor, device=args.device)
     rows = [row]
     if args.lammps_log is not None:
         rows.insert(0, read_lammps_log(args.lammps_log))
