@@ -39,7 +39,7 @@ from bonesph.sph.retarget import device_function
 __all__ = ["cell_coords", "scan_neighbours", "count_body", "fill_body", "kernel_row", "fill_candidates_body", "pair_gradient",
            "store3x3", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "artificial_stress_body",
-           "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "catch_body", "contact_body"]
+           "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "finish_body", "catch_body", "contact_body"]
 
 
 @device_function
@@ -565,6 +565,15 @@ def drift_body(i, x, v, dt):
     """x_i += dt v_i."""
     for a in range(3):
         x[i, a] += dt * v[i, a]
+
+
+@device_function
+def finish_body(i, acc, f_contact, mass, v, damping):
+    """The last terms of a_i (stage 7): the contact force over the mass and the
+    mass-proportional damping, a_i += f_contact_i / m_i - c v_i (f_contact zero without an
+    indenter, c zero without damping: then a_i is unchanged)."""
+    for a in range(3):
+        acc[i, a] += f_contact[i, a] / mass[i] - damping * v[i, a]
 
 
 @device_function

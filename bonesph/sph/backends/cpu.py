@@ -165,10 +165,9 @@ class CpuBackend:
         return res.axial_force_n, res.n_contact, res.friction_dissipation
 
     def finish(self, st: State, contact: bool) -> None:
-        if contact:
-            st.acc += (st.f_contact / self.m.mass[:, None]).astype(st.acc.dtype)
-        if self.m.settings.damping_per_s > 0:
-            st.acc -= self.m.settings.damping_per_s * st.v
+        damping = self.m.settings.damping_per_s
+        if contact or damping > 0:  # f_contact is zero without an indenter
+            self.k.finish(st.acc, st.f_contact, self.m.mass, st.v, damping)
 
     def catch_ejecta(self, st: State, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float]:
         n = st.x.shape[0]

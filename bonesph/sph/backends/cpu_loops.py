@@ -407,6 +407,13 @@ def drift(x, v, dt):
 
 
 @_TwoWay
+def finish(acc, f_contact, mass, v, damping):
+    """a += f_contact / m - c v (finish_body)."""
+    for i in nb.prange(acc.shape[0]):
+        dev.finish_body(i, acc, f_contact, mass, v, damping)
+
+
+@_TwoWay
 def catch_ejecta(x, v, acc, mass, lo, hi, ke, held):
     """Stop particles outside [lo, hi] (catch_body)."""
     for i in nb.prange(x.shape[0]):

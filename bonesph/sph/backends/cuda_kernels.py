@@ -182,8 +182,7 @@ def k_stress_power(sig, D, m, rho, diss, p1, pd):
 def k_add_contact_damping(acc, f, mass, v, damping):
     i = cuda.grid(1)
     if i < acc.shape[0]:
-        for a in range(3):
-            acc[i, a] += f[i, a] / mass[i] - damping * v[i, a]
+        dev.finish_body(i, acc, f, mass, v, damping)
 
 
 _MATERIAL_KERNELS: dict = {}
