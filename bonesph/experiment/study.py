@@ -40,6 +40,8 @@ import weakref
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from bonesph.errors import InputError
 
 __all__ = ["load_study", "expand_study", "run_study", "dask_client", "TIP_NAMES"]
@@ -335,8 +337,9 @@ def _after(dep, fn, *args):
     return fn(*args)
 
 
-def predicted_rows(cases, summaries) -> list[tuple[int, str, float, float]]:
-    """The rows of predicted_forces.csv: force at every 1 mm after the re-zeroing."""
+def case_rows(cases, summaries) -> list[tuple[str, int, str, float, float]]:
+    """Each complete case's force at every 1 mm after the re-zeroing: (case name,
+    specimen row, tip, displacement [mm], force [N])."""
     rows = []
     for name, row, case in cases:
         s = summaries.get(name)
@@ -344,8 +347,33 @@ def predicted_rows(cases, summaries) -> list[tuple[int, str, float, float]]:
             continue
         tip = "sharp" if case["indenter"]["tip"] == "cone" else "flat"
         for p in s["forces_at_mm"]:
-            rows.append((row, tip, p["displacement_mm"], p["force_n"]))
+            rows.append((name, row, tip, p["displacement_mm"], p["force_n"]))
     return rows
+
+
+def predicted_rows(cases, summaries) -> list[tuple[int, str, float, float]]:
+    """The rows of predicted_forces.csv: force at every 1 mm after the re-zeroing, one
+    row per specimen, tip and mm; where several cases share a specimen and tip (seeds,
+    or variants of one model) the median over those that reach that mm."""
+    groups: dict = {}
+    for _, row, tip, d, f in case_rows(cases, summaries):
+        groups.setdefault((row, tip, d), []).append(f)
+    return [(row, tip, d, float(np.median(fs))) for (row, tip, d), fs in sorted(groups.items())]
+
+
+def write_case_forces(path: Path, rows, comment: str) -> None:
+    """case_forces.csv: every case's forces (case, specimen, tip, displacement_mm, force_N)."""
+    import csv
+
+    from bonesph.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(f"# {comment}\n")
+            w = csv.writer(fh)
+            w.writerow(["case", "specimen", "tip", "displacement_mm", "force_N"])
+            for name, r, t, d, f in rows:
+                w.writerow([name, int(r), t, f"{d:g}", f"{f:.4g}"])
 
 
 def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, device: str = "cpu",
@@ -370,7 +398,10 @@ def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, devi
     rows = predicted_rows(cases, summaries)
     write_forces(out / "predicted_forces.csv", rows,
                  comment=f"bonesph study {settings['name']}: force at every 1 mm after the "
-                         "re-zeroing where the force first reaches the case's zero_force_n")
+                         "re-zeroing where the force first reaches the case's zero_force_n"
+                         " (the median over the cases of a specimen where it has several; each in case_forces.csv)")
+    write_case_forces(out / "case_forces.csv", case_rows(cases, summaries),
+                      comment=f"bonesph study {settings['name']}: each case's force at every 1 mm after the re-zeroing")
     result = {"name": settings["name"], "cases": {n: {"status": "complete" if n in summaries else "failed",
                                                       "error": failures.get(n),
                                                       "peak_force_n": summaries.get(n, {}).get("peak_force_n"),

@@ -149,3 +149,26 @@ def test_figure_of_merit_tells_a_bolus_from_side_compaction():
     fs = figure_of_merit(side, grid, centre_xy=(2, 2), radius_mm=1.0, tip_z_mm=2.0)
     assert fb["bolus_index"] == pytest.approx(1.0) and fb["ahead_gain"] == pytest.approx(0.2)
     assert fs["bolus_index"] == pytest.approx(-1.0) and fs["ratio_ahead_to_side"] == pytest.approx(0.0)
+
+
+def test_study_forces_of_several_cases_per_specimen_are_their_median(tmp_path):
+    """A study whose cases share a specimen (seeds, or variants such as rates) writes one
+    predicted row per specimen, tip and mm, the median over the cases that reach that mm
+    (here: 10, 30, 20 -> 20; a mm only one case reaches keeps its value), and every case's
+    own rows in case_forces.csv."""
+    from bonesph.analysis.agreement import read_forces
+    from bonesph.experiment.study import case_rows, predicted_rows, write_case_forces
+
+    cases = [(f"s1-{k}", 1, {"indenter": {"tip": "flat"}}) for k in "abc"] + [("s4", 4, {"indenter": {"tip": "cone"}})]
+    curves = {"s1-a": [10.0, 1.0], "s1-b": [30.0], "s1-c": [20.0, 3.0], "s4": [7.0]}
+    summaries = {n: {"forces_at_mm": [{"displacement_mm": d + 1, "force_n": f} for d, f in enumerate(fs)]}
+                 for n, fs in curves.items()}
+    rows = predicted_rows(cases, summaries)
+    assert rows == [(1, "flat", 1, 20.0), (1, "flat", 2, 2.0), (4, "sharp", 1, 7.0)]
+    write_case_forces(tmp_path / "case_forces.csv", case_rows(cases, summaries), "test")
+    lines = (tmp_path / "case_forces.csv").read_text().splitlines()
+    assert lines[1] == "case,specimen,tip,displacement_mm,force_N" and len(lines) == 2 + 6
+    from bonesph.analysis.agreement import write_forces
+
+    write_forces(tmp_path / "p.csv", rows)  # one row per specimen and mm: it reads back
+    assert len(read_forces(tmp_path / "p.csv").specimen) == 3
