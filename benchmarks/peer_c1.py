@@ -4,7 +4,7 @@ d = 0.03 a = 0.024 mm over 20 P-wave transits of the height, then held; prints t
 table's row (steps, wall, particle-steps/s, K / (2 a_eff E*) against the FE's 1.419).
 
     python benchmarks/peer_c1.py [--hold-transits 3] [--lammps-log log.lammps]
-                                 [--cfl 0.3] [--dtype float64] [--device cpu|cuda] [--json]
+                                 [--cfl 0.4] [--dtype float64] [--device cpu|cuda] [--json]
 
 The punch is bonesph's own: an SDF flat cylinder with penalty contact, so the particles
 under it are pushed, not driven; the stiffness is read, as the FE prescribes the surface's
@@ -49,17 +49,20 @@ def _model(nx: int, nz: int, *, cfl: float, dtype: str, damping: float = 0.0, lo
                        loading=loading), par
 
 
-def run_c1(*, hold_transits: float = 3.0, cfl: float = 0.3, dtype: str = "float64",
+def run_c1(*, hold_transits: float = 3.0, cfl: float | None = None, dtype: str = "float64",
            stiffness_factor: float = 2.0, nx: int = NX, nz: int = NZ, device: str = "cpu") -> dict:
-    """The c1 indentation; returns its row (steps, wall_s, particle_steps_per_s, ratio, ...)."""
+    """The c1 indentation; returns its row (steps, wall_s, particle_steps_per_s, ratio, ...).
+    cfl None: the solver's default."""
     from dataclasses import replace
 
     from bonesph.sph.indenters import Indenter
     from bonesph.sph.materials import elastic
     from bonesph.sph.model import Loading
+    from bonesph.sph.settings import SolverSettings
     from bonesph.sph.step import Stepper, make_stepper
     from bonesph.verification.setups import lattice
 
+    cfl = SolverSettings().cfl if cfl is None else cfl
     a = AR * DX
     d = DA * a
     L, H = nx * DX, nz * DX
@@ -147,7 +150,7 @@ def table(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hold-transits", type=float, default=3.0)
-    ap.add_argument("--cfl", type=float, default=0.3)
+    ap.add_argument("--cfl", type=float, default=None, help="default: the solver's")
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--stiffness-factor", type=float, default=2.0)
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])

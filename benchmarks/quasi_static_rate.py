@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-NAME = re.compile(r"specimen(\d+)-(\w+)-rate(\d+(?:\.\d+)?)(?:-cfl([0-9.]+))?$")
-#: the solver's default Courant number (cases without a -cfl suffix)
+NAME = re.compile(r"specimen(\d+)-(\w+)-rate(\d+(?:\.\d+)?)(?:-cfl([0-9.]+))?(?:-ramp([0-9.]+))?$")
+#: the Courant number of cases without a -cfl suffix (rate.toml's), the ramp without -ramp [mm]
 DEFAULT_CFL = 0.3
+DEFAULT_RAMP = 0.1
 
 
 def load(study: Path) -> dict:
@@ -39,16 +40,23 @@ def load(study: Path) -> dict:
         s = json.loads((case / "summary.json").read_text())
         log = read_force_log(case / "force_displacement.csv")
         p = processed_curve(log["displacement_mm"], log["force_N"], zero_force_n=5.0)
-        key = (float(m.group(3)), float(m.group(4) or DEFAULT_CFL))
+        key = (float(m.group(3)), float(m.group(4) or DEFAULT_CFL), float(m.group(5) or DEFAULT_RAMP))
         runs.setdefault((int(m.group(1)), m.group(2)), {})[key] = {
             "summary": s, "log": log, "forces": {q["displacement_mm"]: q["force_n"] for q in p["forces_at_mm"]},
             "zero_mm": p["zero_at_displacement_mm"]}
     return runs
 
 
+def label(key: tuple) -> str:
+    """'1 %', '1 % cfl 0.4', '2 % ramp 1 mm' for a (rate, cfl, ramp) key."""
+    rate, cfl, ramp = key
+    return (f"{rate:g} %" + (f" cfl {cfl:g}" if cfl != DEFAULT_CFL else "")
+            + (f" ramp {ramp:g} mm" if ramp != DEFAULT_RAMP else ""))
+
+
 def table(runs: dict) -> str:
-    out = ["| specimen | rate [% c_p], cfl | steps | wall [min] | F at 2 / 4 / 6 / 8 / 10 mm [N] | largest |dF| / F_slowest, 2-10 mm "
-           "| KE / IE max (from 5 N) | balance error |", "|---|---|---|---|---|---|---|---|"]
+    out = [("| specimen | rate [% of c_p] | steps | wall [min] | F at 2 / 4 / 6 / 8 / 10 mm [N] | largest |dF| / "
+            "F_slowest, 2-10 mm | KE / IE max (from 5 N) | balance error |"), "|---|---|---|---|---|---|---|---|"]
     for (spec, tip), by_rate in sorted(runs.items()):
         slow = by_rate[min(by_rate)]["forces"]
         for rate, r in sorted(by_rate.items()):
@@ -57,7 +65,7 @@ def table(runs: dict) -> str:
             dev = [abs(f[d] - slow[d]) / slow[d] for d in range(2, 11) if d in f and d in slow and slow[d] > 0]
             fs = " / ".join(f"{f.get(d, float('nan')):.1f}" for d in (2, 4, 6, 8, 10))
             ke = s["quasi_static"]["ke_over_ie_max"]
-            out.append(f"| {spec} ({tip}) | {rate[0]:g}, {rate[1]:g} | {s['steps']:,} | {s['wall_s'] / 60:.1f} | {fs} | "
+            out.append(f"| {spec} ({tip}) | {label(rate)} | {s['steps']:,} | {s['wall_s'] / 60:.1f} | {fs} | "
                        f"{100 * max(dev):.1f} % | {ke:.4f} | {s['energy_balance_error_rel']:+.1e} |")
     return "\n".join(out)
 
@@ -66,7 +74,7 @@ def per_mm(runs: dict) -> str:
     out = []
     for (spec, tip), by_rate in sorted(runs.items()):
         rates = sorted(by_rate)
-        name = [f"{r[0]:g} %" + (f" cfl {r[1]:g}" if r[1] != DEFAULT_CFL else "") for r in rates]
+        name = [label(r) for r in rates]
         out.append(f"\nSpecimen {spec} ({tip}): force [N] at every mm, and the difference to {name[0]}\n")
         out.append("| D [mm] | " + " | ".join(name) + " | " + " | ".join(f"{q} vs {name[0]}" for q in name[1:]) + " |")
         out.append("|---|" + "---|" * (2 * len(rates) - 1))
@@ -93,7 +101,7 @@ def plot(runs: dict, path: Path) -> None:
         for rate, r in sorted(by_rate.items()):
             log = r["log"]
             d = log["displacement_mm"]
-            lab = f"{rate[0]:g} % of c_p" + (f", cfl {rate[1]:g}" if rate[1] != DEFAULT_CFL else "")
+            lab = label(rate)
             axes[0, k].plot(d, log["force_N"], lw=1.2, label=f"{lab} ({r['summary']['steps']:,} steps)")
             ie = np.maximum(log["internal_mJ"], 1e-12)
             ok = log["internal_mJ"] > 0
@@ -103,7 +111,7 @@ def plot(runs: dict, path: Path) -> None:
         axes[1, k].axhline(0.05, color="k", ls=":", lw=0.8, label="the run's kinetic limit 0.05")
         axes[1, k].set(xlabel="indenter travel [mm]", ylabel="kinetic / internal energy", ylim=(1e-5, 1))
         axes[1, k].legend(fontsize=8)
-    fig.suptitle("The quasi-static rate: the indenter at 1, 2, 3 % of the bone's P-wave speed (validation/rate.toml)")
+    fig.suptitle("The quasi-static rate: the indenter at 0.5-3 % of the bone's P-wave speed c_p (validation/rate.toml)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -66,7 +66,12 @@ class SolverSettings:
         artificial_stress_n: the exponent n of f_ij = (W(r)/W(dp))^n (GMS: 4).
         xsph_eps: XSPH velocity smoothing of the position update (Monaghan 1989); 0 =
             off (default: it alters the kinematics of a solid).
-        cfl: time step dt = cfl h / (c + |v|max) (Courant number), 0.3 by default.
+        cfl: time step dt = cfl h / (c + |v|max) (Courant number), 0.4 by default.
+            Measured (benchmarks/stable_step.py): unstable at 1.0 on an elastic lattice,
+            between 0.6 and 0.7 on the bone-like benchmark specimen; and 0.4 against 0.3
+            moved the forces of the coarse study model by at most 2 % (cone) and 5 %
+            (flat), less than halving the indenter speed does (21 % flat),
+            benchmarks/results/quasi_static_rate.md. It was 0.3 up to issue 16.
         mass_scaling: density multiplier for the inertia (quasi-static runs; forces of a
             quasi-static run do not depend on it while kinetic energy stays small). It
             lengthens the stable step by sqrt(mass_scaling).
@@ -88,7 +93,7 @@ class SolverSettings:
     artificial_stress_eps: float = 0.0
     artificial_stress_n: int = 4
     xsph_eps: float = 0.0
-    cfl: float = 0.3
+    cfl: float = 0.4
     mass_scaling: float = 1.0
     damping_per_s: float = 0.0
     dtype: str = "float64"
