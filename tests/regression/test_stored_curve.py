@@ -1,9 +1,12 @@
 """A small indentation run against its stored force-displacement curve.
 
 The stored curve (tests/regression/data/stored_curve_flat.csv) was made by
-tests/regression/data/make_stored_curve.py at commit 567f4b2, before the execution-layer
-refactor; this test runs the same case through today's code (run_case: synthetic bone,
-particles, the stepper, the force log) and asks for the same forces.
+tests/regression/data/make_stored_curve.py at commit eb42b19, after issue 16 changed the
+time step on purpose (Courant number 0.4 instead of 0.3, the contact spring's limit at
+leapfrog's share): 712 steps and peak 0.42760 N, against 973 steps and 0.42805 N
+(-0.11 %) at 567f4b2, where it had shown the execution-layer refactor bitwise neutral.
+This test runs the same case through today's code (run_case: synthetic bone, particles,
+the stepper, the force log) and asks for the same forces.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ DATA = Path(__file__).resolve().parent / "data"
 #: widths, the order of a parallel sum: relative 1e-16 per operation). The run answers a
 #: perturbation in proportion, not chaotically: a relative change of the bone modulus of
 #: 1e-7 moves these forces by 9.6e-8 of the peak, one of 1e-4 by 9.6e-5 (measured), so
-#: round-off seeds stay orders of magnitude below 1e-9 after the 973 steps (the
+#: round-off seeds stay orders of magnitude below 1e-9 after the 712 steps (the
 #: kill-and-resume test in test_run.py holds the same kind of run to 1e-9). 1e-6 of the
 #: peak leaves a factor 1000 over that and still catches a change of the modulus by 1e-5,
 #: far below any physical or numerical change a refactor could make by mistake.
@@ -40,7 +43,7 @@ def _generator():
 def test_flat_run_reproduces_the_stored_curve(tmp_path):
     gen = _generator()
     facts, stored = gen.read_stored()
-    assert facts["commit"] == "567f4b2"
+    assert facts["commit"] == "eb42b19"
     summary, curve = gen.run_curve(tmp_path / "run")
     # the same particles and the same steps first: a different specimen (the generator or
     # the pooling changed) would make the force comparison meaningless

@@ -7,9 +7,10 @@ of trabecular bone (BV/TV 25 %, Tb.Th 0.22 mm, Tb.Sp 0.45 mm, seed 3; the study'
 :func:`bonesph.experiment.run.run_case`: the whole pipeline from the generated bone to
 the force log, about 1,750 particles and 1,000 steps.
 
-The committed ``stored_curve_flat.csv`` was made at commit 567f4b2 (the last commit
-before the execution-layer refactor, bonesph.sph.step), so that the test shows the
-refactor did not move the forces::
+The committed ``stored_curve_flat.csv`` was made at commit eb42b19 (issue 16's time step:
+cfl 0.4, the contact spring's limit). Before, it was made at 567f4b2 (the last commit
+before the execution-layer refactor, bonesph.sph.step), so that the test showed the
+refactor did not move the forces; a checkout is compared the same way::
 
     git worktree add ../base 567f4b2
     NUMBA_CACHE_DIR=/tmp/numba-base .venv/bin/python tests/regression/data/make_stored_curve.py \\
