@@ -36,7 +36,7 @@ E, NU, RHO = 300.0, 0.3, 1.8e-9
 FE_RATIO = 1.419
 
 
-def _model(nx: int, nz: int, *, cfl: float, dtype: str, damping: float = 0.0, loading=None):
+def _model(nx: int, nz: int, *, cfl: float, dtype: str, loading=None):
     from bonesph.sph.materials import elastic
     from bonesph.sph.model import build_model
     from bonesph.sph.settings import SolverSettings
@@ -44,7 +44,7 @@ def _model(nx: int, nz: int, *, cfl: float, dtype: str, damping: float = 0.0, lo
 
     par = elastic.ElasticParams(youngs_modulus_mpa=E, poisson_ratio=NU, density_t_per_mm3=RHO)
     x = lattice(nx, nx, nz, DX)
-    s = SolverSettings(cfl=cfl, dtype=dtype, damping_per_s=damping)
+    s = SolverSettings(cfl=cfl, dtype=dtype)
     return build_model(x, spacing_mm=DX, materials=[("block", elastic, par, np.arange(len(x)))], settings=s,
                        loading=loading), par
 

@@ -42,8 +42,8 @@ def load(study: Path) -> dict:
         p = processed_curve(log["displacement_mm"], log["force_N"], zero_force_n=5.0)
         key = (float(m.group(3)), float(m.group(4) or DEFAULT_CFL), float(m.group(5) or DEFAULT_RAMP))
         runs.setdefault((int(m.group(1)), m.group(2)), {})[key] = {
-            "summary": s, "log": log, "forces": {q["displacement_mm"]: q["force_n"] for q in p["forces_at_mm"]},
-            "zero_mm": p["zero_at_displacement_mm"]}
+            "summary": s, "log": log,
+            "forces": {q["displacement_mm"]: q["force_n"] for q in p["forces_at_mm"]}}
     return runs
 
 

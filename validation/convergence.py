@@ -16,7 +16,6 @@ within 15 % and 8 %).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import re
 from pathlib import Path
@@ -46,14 +45,11 @@ def collect(study: Path) -> list[tuple[int, str, float, int, float, float]]:
 
 
 def write_csv(path: Path, rows, source: str) -> None:
-    from bonesph.io.atomic import atomic_path
+    from bonesph.analysis.agreement import write_commented_csv
 
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(f"# python validation/convergence.py {source}: force at every 1 mm after the 5 N re-zeroing\n")
-        w = csv.writer(fh)
-        w.writerow(["specimen", "tip", "spacing_mm", "seed", "displacement_mm", "force_N"])
-        for r in rows:
-            w.writerow([r[0], r[1], f"{r[2]:g}", r[3], f"{r[4]:g}", f"{r[5]:.4g}"])
+    write_commented_csv(path, ["specimen", "tip", "spacing_mm", "seed", "displacement_mm", "force_N"],
+                        ([r[0], r[1], f"{r[2]:g}", r[3], f"{r[4]:g}", f"{r[5]:.4g}"] for r in rows),
+                        f"python validation/convergence.py {source}: force at every 1 mm after the 5 N re-zeroing")
 
 
 def medians(rows) -> dict:

@@ -97,18 +97,22 @@ def read_forces(path: str | Path) -> ForceTable:
     return ForceTable(np.array(sp, int), np.array(tip, object), np.array(d, float), np.array(f, float), str(path))
 
 
-def write_forces(path: str | Path, rows: list[tuple[int, str, float, float]], comment: str = "") -> None:
-    """Write force rows (specimen, tip, displacement_mm, force_N) atomically."""
+def write_commented_csv(path: str | Path, header: list[str], rows, comment: str = "") -> None:
+    """Write a CSV atomically: ``comment`` as leading "# " lines, the header, the rows
+    (sequences of already formatted cells)."""
     from bonesph.io.atomic import atomic_path
 
-    with atomic_path(Path(path)) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            for line in comment.splitlines():
-                fh.write(f"# {line}\n")
-            w = csv.writer(fh)
-            w.writerow(FORCE_HEADER)
-            for s, t, d, f in rows:
-                w.writerow([int(s), t, f"{d:g}", f"{f:.4g}"])
+    with atomic_path(Path(path)) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        for line in comment.splitlines():
+            fh.write(f"# {line}\n")
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def write_forces(path: str | Path, rows: list[tuple[int, str, float, float]], comment: str = "") -> None:
+    """Write force rows (specimen, tip, displacement_mm, force_N) atomically."""
+    write_commented_csv(path, FORCE_HEADER, ([int(s), t, f"{d:g}", f"{f:.4g}"] for s, t, d, f in rows), comment)
 
 
 def match(measured: ForceTable, predicted: ForceTable, *, tol_mm: float = 1e-6) -> tuple[np.ndarray, np.ndarray, list]:

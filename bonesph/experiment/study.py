@@ -363,17 +363,10 @@ def predicted_rows(cases, summaries) -> list[tuple[int, str, float, float]]:
 
 def write_case_forces(path: Path, rows, comment: str) -> None:
     """case_forces.csv: every case's forces (case, specimen, tip, displacement_mm, force_N)."""
-    import csv
+    from bonesph.analysis.agreement import write_commented_csv
 
-    from bonesph.io.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            fh.write(f"# {comment}\n")
-            w = csv.writer(fh)
-            w.writerow(["case", "specimen", "tip", "displacement_mm", "force_N"])
-            for name, r, t, d, f in rows:
-                w.writerow([name, int(r), t, f"{d:g}", f"{f:.4g}"])
+    write_commented_csv(path, ["case", "specimen", "tip", "displacement_mm", "force_N"],
+                        ([name, int(r), t, f"{d:g}", f"{f:.4g}"] for name, r, t, d, f in rows), comment)
 
 
 def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, device: str = "cpu",

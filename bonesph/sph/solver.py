@@ -34,8 +34,8 @@ def stable_time_step(model: Model, state: State) -> float:
     the wave-speed step keeps of the material's (measured: an elastic lattice goes
     unstable at cfl 1.0; benchmarks/stable_step.py). Both limits taken at once, the
     frequencies add in squares (omega^2 <= omega_material^2 + k/m), so the smaller of
-    the two steps is within sqrt(2) of the combined bound: at cfl 0.3 a step is 0.42 of
-    the critical one at worst.
+    the two steps is within sqrt(2) of the combined bound: at the default cfl 0.4 a step
+    is 0.57 of the critical one at worst.
     """
     from bonesph.sph.backends import cpu_loops
 
