@@ -166,7 +166,8 @@ def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
     measured = tmp_path / "measured.csv"
     write_forces(measured, [(int(s), t, float(d), float(f)) for s, t, d, f in
                             zip(m.specimen, m.tip, m.displacement_mm, m.force_n) if d <= 1.0])
-    study = _study(shared_data, measured=str(measured))
+    # one specimen is enough for a closed-form scale (and halves the test's time)
+    study = _study(shared_data, measured=str(measured), specimens=[1])
     study["base"]["loading"]["depth_mm"] = 1.5  # the points kept need no more (half the run time)
     res = calibrate(study, measured, tmp_path / "cal",
                     fit=["E", "f_y", "f_r"], max_iterations=0, client=client, echo=lambda s: None)
@@ -184,7 +185,7 @@ def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
     # trial's trajectory in rescaled time, so only round-off separates them; 2 points allowed)
     from bonesph.experiment.study import run_study
 
-    data = _study(shared_data, measured=str(measured))
+    data = _study(shared_data, measured=str(measured), specimens=[1])
     data["base"]["loading"]["depth_mm"] = 1.5
     data["base"]["materials"] = {"file": str(tmp_path / "cal" / "fitted_material.toml")}
     run_study(data, tmp_path / "check", client=client, echo=lambda s: None)
@@ -192,7 +193,7 @@ def test_calibration_scale_is_closed_form(shared_data, tmp_path, client):
     got = {(int(s), float(d)): float(f) for s, d, f in zip(pred.specimen, pred.displacement_mm, pred.force_n)}
     want = read_forces(measured)
     errs = [abs(got.get((int(s), float(d)), 0.0) - f) / f
-            for s, d, f in zip(want.specimen, want.displacement_mm, want.force_n)]
+            for s, d, f in zip(want.specimen, want.displacement_mm, want.force_n) if int(s) == 1]
     assert 100 * np.mean(errs) == pytest.approx(res["mape_percent"], abs=2.0)
     with pytest.raises(InputError, match="unknown parameter"):
         calibrate(_study(shared_data), measured, tmp_path / "x", fit=["G"],
