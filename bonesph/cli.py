@@ -567,15 +567,23 @@ def run_cmd(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (the same physics functions on a GPU)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the unfinished run in --out from its last "
                                 "checkpoint (same case)."),
-    example: Optional[str] = typer.Option(None, "--example", help="Print a commented example case for a 'flat' "
-                                          "or 'cone' tip (the study's settings) and exit."),
+    example: Optional[str] = typer.Option(None, "--example", help="'flat' or 'cone': print a commented example "
+                                          "case (the study's settings) and exit; 'screw' or 'screw-quick': write a "
+                                          "6.5 mm screw and its case into --out and run it (insertion, pull-out)."),
 ) -> None:
     """Indent a specimen with a rigid rod and record force, energies, snapshots, density maps [mm, N, MPa, s]."""
     from bonesph.experiment.case import example_case, load_case
     from bonesph.experiment.run import RunInterrupted, run_case
     from bonesph.sph.solver import SolverError
 
-    if example is not None:
+    if example is not None and example.startswith("screw"):  # a runnable example: mesh + case, then the run
+        from bonesph.experiment.screw_example import write_screw_example
+
+        out = out if out is not None else Path(f"{example}-run")
+        case = write_screw_example(example, out)
+        folder = out
+        typer.echo(f"--example {example}: wrote {folder}/implant.stl and {case.name}; running it there")
+    elif example is not None:
         typer.echo(example_case(example), nl=False)
         return
     if case is None:
@@ -599,6 +607,18 @@ def _report_run(summary: dict, folder: Path) -> None:
     proc = summary["processed_curve"]
     typer.echo(f"{summary['name']}: {summary['particles']} particles, {summary['steps']} steps in "
                f"{summary['wall_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s)")
+    if "phases" in summary:
+        for k, label in (("peak_insertion_torque_nmm", "peak insertion torque {:.1f} N mm"),
+                         ("peak_push_in_force_n", "peak push-in force {:.1f} N"),
+                         ("peak_pullout_force_n", "peak pull-out force {:.1f} N")):
+            if summary.get(k) is not None:
+                typer.echo("  " + label.format(summary[k]))
+        for c in summary.get("cycles", []):
+            typer.echo(f"  cycle {c['cycle']}: load ends at {c.get('load_end_depth_mm', float('nan')):.3f} mm, "
+                       f"{c.get('load_end_force_n', float('nan')):.1f} N; unload ends at "
+                       f"{c.get('residual_depth_mm', float('nan')):.3f} mm")
+        typer.echo(f"  wrote {folder}/ (phases.png: force and torque through the phases)")
+        return
     if proc["zero_at_displacement_mm"] is None:
         typer.echo(f"  the force never reached {proc['zero_force_n']:g} N (peak {proc['peak_force_n']:.3g} N): no "
                    "re-zeroed curve")

@@ -7,7 +7,7 @@ with code 2; Python callers can catch it.
 
 from __future__ import annotations
 
-__all__ = ["InputError", "EXIT_INPUT_ERROR"]
+__all__ = ["InputError", "SolverError", "EXIT_INPUT_ERROR"]
 
 EXIT_INPUT_ERROR = 2
 
@@ -24,3 +24,8 @@ class InputError(ValueError):
         self.problem = problem
         self.fix = fix
         super().__init__(problem if not fix else f"{problem}\n  fix: {fix}")
+
+
+class SolverError(RuntimeError):
+    """The run cannot go on: NaN, escaping particles, an unstable time step, a loading
+    phase that cannot end (also importable from bonesph.sph.solver)."""

@@ -108,9 +108,21 @@ def smooth_masked(field: np.ndarray, keep: np.ndarray, sigma_vox: float) -> np.n
     return out
 
 
-def outside_indenter(grid: DensityGrid, indenter, offset_mm: float) -> np.ndarray:
-    """Mask [z, y, x] of the voxels outside the indenter (SDF phi >= 0)."""
-    phi = indenter.phi(grid.points(), offset_mm)
+def outside_indenter(grid: DensityGrid, indenter, offset_mm: float, *, shift_mm=None,
+                     angle_rad: float = 0.0) -> np.ndarray:
+    """Mask [z, y, x] of the voxels outside the indenter (SDF phi >= 0), the indenter
+    displaced by ``offset_mm`` along its axis and ``shift_mm`` (3,) across it, and turned
+    by ``angle_rad`` about its axis (a screw's thread)."""
+    p = grid.points()
+    if shift_mm is not None and np.any(shift_mm):
+        p = p - np.asarray(shift_mm, dtype=np.float64)
+    if angle_rad:
+        a = np.asarray(indenter.axis, dtype=np.float64)
+        c0 = np.asarray(indenter.axis_point_mm, dtype=np.float64) + float(offset_mm) * a
+        q = p - c0
+        c, s = np.cos(-angle_rad), np.sin(-angle_rad)  # turned back into the body's frame
+        p = c0 + q * c + np.cross(a, q) * s + np.outer(q @ a, a) * (1.0 - c)
+    phi = indenter.phi(p, offset_mm)
     return (np.asarray(phi) >= 0).reshape(grid.shape_zyx)
 
 

@@ -89,8 +89,11 @@ def check_geometry(case: Case, box_lo, box_hi, spacing_mm: float) -> tuple[float
                          "move indenter.centre_xy_mm or leave it out (block centre)")
     height = float(hi_xy[2] - lo_xy[2])
     room = height - BOTTOM_CLEARANCE_SPACINGS * spacing_mm
-    if lo.depth_mm > room:
-        raise InputError(f"loading.depth_mm = {lo.depth_mm:g} goes beyond the specimen: it is {height:g} mm "
+    deepest = max([p.depth_mm or 0.0 for p in lo.phases] + [p.depth_max_mm or 0.0 for p in lo.phases]) \
+        if lo.phases else lo.depth_mm  # phases: their depths (plan_motion checks them in order)
+    if deepest > room:
+        what = "loading.phases: depth" if lo.phases else "loading.depth_mm ="
+        raise InputError(f"{what} {deepest:g} goes beyond the specimen: it is {height:g} mm "
                          f"high and the tip must stay {BOTTOM_CLEARANCE_SPACINGS} particle spacings above the "
                          "fixed bottom face", f"give a depth of at most {room:.3g} mm, or a longer specimen")
     gap = ind.start_gap_mm if ind.start_gap_mm is not None else 0.5 * spacing_mm
@@ -235,21 +238,25 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if not math.isfinite(speed) or speed <= 0:
         raise InputError(f"indenter speed {speed!r} mm/s is not positive", "give loading.speed_mm_s > 0")
     ind = case.indenter
+    from bonesph.sph.indenters import tilted_axis
+
+    axis = tilted_axis(ind.tilt_deg, ind.tilt_azimuth_deg)
     if ind.mesh is not None:
         from bonesph.sph.indenters import mesh_indenter
         from bonesph.sph.mesh_sdf import load_mesh
 
         mesh = load_mesh(ind.mesh)
-        indenter = mesh_indenter(mesh, spacing_mm=0.5 * dx, centre_xy=(cx, cy), tip_z=-gap, name=Path(ind.mesh).stem,
+        indenter = mesh_indenter(mesh, spacing_mm=0.5 * dx, centre_xy=(cx, cy), tip_z=-gap, axis=axis,
+                                 name=Path(ind.mesh).stem,
                                  source=str(ind.mesh))
         check_geometry(case.model_copy(update={"indenter": ind.model_copy(
             update={"diameter_mm": 2.0 * indenter.radius_mm, "centre_xy_mm": (cx, cy)})}),
             specimen.bone_box_mm[0], specimen.bone_box_mm[1], dx)
     elif ind.tip == "flat":
-        indenter = Indenter.flat(diameter_mm=ind.diameter_mm, centre_xy=(cx, cy), tip_z=-gap)
+        indenter = Indenter.flat(diameter_mm=ind.diameter_mm, centre_xy=(cx, cy), tip_z=-gap, axis=axis)
     else:
         indenter = Indenter.cone(diameter_mm=ind.diameter_mm, vertex_angle_deg=ind.vertex_angle_deg,
-                                 centre_xy=(cx, cy), tip_z=-gap)
+                                 centre_xy=(cx, cy), tip_z=-gap, axis=axis)
     zmax = float(x[:, 2].max())
     bottom = np.flatnonzero(x[:, 2] > zmax - 0.5 * dx)
     k_contact = case.solver.contact_stiffness_factor * bpar.youngs_modulus_mpa * dx
@@ -273,14 +280,26 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if on.size:
         support["roller"] = on.astype(np.int64)
         support["roller_axes"] = axes[on]
+    gap = gap / float(axis[2])  # from here on along the implant's axis (the same for the study's +z)
     travel = gap + lo.depth_mm
     # depth counted from the re-zeroing point: the run goes on past gap + depth by the
     # displacement at which the force reaches zero_force_n (run._loop), up to the room
     # above the fixed bottom
-    room = float(specimen.bone_box_mm[1][2] - specimen.bone_box_mm[0][2]) - BOTTOM_CLEARANCE_SPACINGS * dx
+    room = (float(specimen.bone_box_mm[1][2] - specimen.bone_box_mm[0][2])
+            - BOTTOM_CLEARANCE_SPACINGS * dx) / float(axis[2])
     max_travel = gap + room if lo.depth_from == "zero_force" else travel
+    plan = None
+    if lo.phases:
+        from bonesph.experiment.phases import HOLD_TRANSITS, plan_motion
+
+        height = float(specimen.bone_box_mm[1][2] - specimen.bone_box_mm[0][2])
+        plan = plan_motion(lo.phases, gap_mm=gap, v_ref=speed, ramp_s=2.0 * lo.ramp_mm / speed,
+                           rim_mm=float(indenter.radius_mm), axis=axis,
+                           hold_s=HOLD_TRANSITS * height / bpar.wave_speed, max_depth_mm=room)
+        travel = max_travel = gap + room
     loading = Loading(indenter=indenter, indenter_speed_mm_s=speed, ramp_time_s=2.0 * lo.ramp_mm / speed,
                       stop_offset_mm=max_travel, friction_coefficient=ind.friction,
+                      segments=plan.segments if plan is not None else (),
                       contact_stiffness_n_per_mm=k_contact, contact_radius_mm=0.5 * dx, **support)
     settings = case.solver.settings()
     mats = [("bone", bmod, bpar, bone)]
@@ -299,7 +318,13 @@ def build_experiment(case: Case, specimen) -> Experiment:
         "roller_particles": int(on.size),
         "loading_time_s": travel / speed + lo.ramp_mm / speed,
         "fill_rule": case.specimen.fill_rule,
+        "indenter_axis": [float(a) for a in axis],
     }
+    if plan is not None:
+        derived["phases"] = [{"segment": k, "phase": g.phase, "kind": plan.kinds[k], "label": g.label,
+                              "end": g.end, "target": g.target, "axial_mm_s": g.axial_mm_s,
+                              "omega_rad_s": g.omega_rad_s} for k, g in enumerate(plan.segments)]
+        derived["path_mm"] = plan.path_mm
     if scale is not None:
         derived["partial_exponent"] = float(scale_exponent(case, specimen.provenance))
         derived["bone_volume_fraction_model"] = float((vols[bone] * phi[bone]).sum() / _box_volume(specimen))

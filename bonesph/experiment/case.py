@@ -227,6 +227,9 @@ class IndenterSection(_Section):
     friction: float = 0.15
     centre_xy_mm: Optional[tuple[float, float]] = None
     start_gap_mm: Optional[float] = None
+    tilt_deg: float = Field(0.0, description="the implant's axis tilted from z by this angle about its tip "
+                                             "(off-axis insertion)")
+    tilt_azimuth_deg: float = Field(0.0, description="... towards this azimuth in x-y (0: +x, 90: +y)")
 
     @model_validator(mode="after")
     def _check(self) -> "IndenterSection":
@@ -239,6 +242,73 @@ class IndenterSection(_Section):
             raise ValueError(f"friction = {self.friction} must be a Coulomb coefficient in [0, 2] (study: 0.15)")
         if self.start_gap_mm is not None and self.start_gap_mm < 0:
             raise ValueError(f"start_gap_mm = {self.start_gap_mm} must be >= 0")
+        if not 0 <= self.tilt_deg <= 60:
+            raise ValueError(f"tilt_deg = {self.tilt_deg} must be in [0, 60] (the axis's angle from z)")
+        return self
+
+
+#: the keys each phase kind takes (besides kind and speed_mm_s), and those it needs
+_PHASE_KEYS = {
+    "push": ({"depth_mm"}, {"depth_mm"}),
+    "pull": ({"depth_mm"}, set()),
+    "insert": ({"depth_mm", "pitch_mm", "hand"}, {"depth_mm", "pitch_mm"}),
+    "turn": ({"angle_deg", "angular_speed_deg_s"}, {"angle_deg"}),
+    "hold": ({"duration_s"}, set()),
+    "lateral": ({"distance_mm", "direction_deg"}, {"distance_mm"}),
+    "cycles": ({"count", "depth_min_mm", "depth_max_mm", "force_min_n", "force_max_n"}, {"count"}),
+}
+
+
+class PhaseSection(_Section):
+    """One phase of the implant's motion (``[[loading.phases]]``; bonesph.experiment.phases)."""
+
+    kind: Literal["push", "pull", "insert", "turn", "hold", "lateral", "cycles"]
+    depth_mm: Optional[float] = Field(None, description="the tip's depth below the open face to go to (push, pull, "
+                                                        "insert)")
+    pitch_mm: Optional[float] = Field(None, description="insert: axial advance per turn (the screw's pitch)")
+    hand: Optional[Literal["right", "left"]] = Field(None, description="insert: the thread's hand (default right)")
+    angle_deg: Optional[float] = Field(None, description="turn: rotation about the axis (+: right-handed)")
+    angular_speed_deg_s: Optional[float] = None
+    duration_s: Optional[float] = Field(None, description="hold: how long (default: five P-wave transits)")
+    distance_mm: Optional[float] = Field(None, description="lateral: how far, perpendicular to the axis")
+    direction_deg: Optional[float] = Field(None, description="lateral: towards this azimuth in x-y (0: +x, 90: +y; "
+                                                             "default 0)")
+    count: Optional[int] = Field(None, description="cycles: how many")
+    depth_min_mm: Optional[float] = None
+    depth_max_mm: Optional[float] = None
+    force_min_n: Optional[float] = None
+    force_max_n: Optional[float] = None
+    speed_mm_s: Optional[float] = Field(None, description="default: the loading's quasi-static speed")
+
+    @model_validator(mode="after")
+    def _check(self) -> "PhaseSection":
+        allowed, needed = _PHASE_KEYS[self.kind]
+        given = {k for k in self.model_fields_set if k not in ("kind", "speed_mm_s") and getattr(self, k) is not None}
+        odd = sorted(given - allowed)
+        if odd:
+            raise ValueError(f"the {self.kind} phase takes no {', '.join(odd)} (it takes {', '.join(sorted(allowed))})")
+        missing = sorted(needed - given)
+        if missing:
+            raise ValueError(f"the {self.kind} phase needs {', '.join(missing)}"
+                             + (" (a pitch-coupled insertion advances one pitch per turn)" if "pitch_mm" in missing
+                                else ""))
+        for k in ("pitch_mm", "duration_s", "distance_mm", "speed_mm_s", "angular_speed_deg_s"):
+            v = getattr(self, k)
+            if v is not None and not v > 0:
+                raise ValueError(f"{k} = {v} must be positive")
+        if self.kind == "turn" and self.angle_deg == 0:
+            raise ValueError("angle_deg = 0: a turn phase must turn")
+        if self.kind == "cycles":
+            if not self.count >= 1:
+                raise ValueError(f"count = {self.count} must be at least 1")
+            depths = self.depth_min_mm is not None or self.depth_max_mm is not None
+            forces = self.force_min_n is not None or self.force_max_n is not None
+            if depths == forces:
+                raise ValueError("a cycles phase runs between two depths (depth_min_mm, depth_max_mm) or two forces "
+                                 "(force_min_n, force_max_n): give one pair")
+            lo, hi = ((self.depth_min_mm, self.depth_max_mm) if depths else (self.force_min_n, self.force_max_n))
+            if lo is None or hi is None or not lo < hi:
+                raise ValueError(f"the cycles' lower value {lo} must be below the upper {hi}")
         return self
 
 
@@ -256,6 +326,9 @@ class LoadingSection(_Section):
     kinetic_limit: float = Field(0.05, description="kinetic / internal energy above which the run warns")
     zero_force_n: float = Field(5.0, description="displacement is re-zeroed where the force first reaches this")
     ramp_mm: float = Field(0.1, description="the speed ramps up (half sine) over this displacement")
+    phases: list[PhaseSection] = Field(default_factory=list,
+                                       description="the implant's motion in phases ([[loading.phases]]); empty: "
+                                                   "push in to depth_mm")
 
     @model_validator(mode="after")
     def _check(self) -> "LoadingSection":
@@ -430,12 +503,20 @@ def _toml_value(v: Any) -> str:
 
 
 def _toml_table(d: dict, prefix: str, out: list[str]) -> None:
-    scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and v is not None}
+    def table_list(v) -> bool:  # an array of tables ([[loading.phases]])
+        return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+    scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and not table_list(v) and v is not None}
     tables = {k: v for k, v in d.items() if isinstance(v, dict)}
+    arrays = {k: v for k, v in d.items() if table_list(v)}
     if prefix and (scalars or not tables):
         out.append(f"\n[{prefix}]")
     for k, v in scalars.items():
         out.append(f"{k} = {_toml_value(v)}")
+    for k, items in arrays.items():
+        for item in items:
+            out.append(f"\n[[{prefix}.{k}]]" if prefix else f"\n[[{k}]]")
+            out.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in item.items() if vv is not None)
     for k, v in tables.items():
         _toml_table(v, f"{prefix}.{k}" if prefix else k, out)
 

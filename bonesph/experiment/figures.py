@@ -49,6 +49,43 @@ def plot_force_curve(path: Path, displacement, force, processed: dict, *, title:
     plt.close(fig)
 
 
+def plot_phase_curves(path: Path, log: dict, segments: list[dict], *, title: str) -> None:
+    """A run in phases: the axial force and the torque against time, each phase shaded and
+    named, and the force against the depth (every phase in its own colour)."""
+    plt = _plt()
+    t = np.asarray(log["time_s"], float) * 1e3
+    f = np.asarray(log["force_N"], float)
+    tq = np.asarray(log["torque_Nmm"], float)
+    d = np.asarray(log["displacement_mm"], float)
+    seg = np.asarray(log["segment"], np.int64)
+    fig, axs = plt.subplots(3, 1, figsize=(7.2, 8.6))
+    for k, s in enumerate(segments):
+        rows = np.flatnonzero(seg == s["segment"])
+        if not rows.size:
+            continue
+        c = f"C{s['phase'] % 10}"
+        for ax in axs[:2]:
+            ax.axvspan(t[rows[0]], t[rows[-1]], color=c, alpha=0.08, lw=0)
+        if k == 0 or s["phase"] != segments[k - 1]["phase"]:
+            axs[0].text(t[rows[0]], 1.0, f" {s['kind']}", transform=axs[0].get_xaxis_transform(), fontsize=7,
+                        va="top", color=c)
+        axs[2].plot(d[rows], f[rows], lw=1.0, color=c, label=s["label"] if rows.size > 1 and k < 12 else None)
+    axs[0].plot(t, f, lw=1.0, color="k")
+    axs[0].axhline(0, color="0.6", lw=0.6)
+    axs[0].set(ylabel="axial force [N]\n(+ the bone pushes back)", title=title)
+    axs[1].plot(t, tq, lw=1.0, color="C3")
+    axs[1].axhline(0, color="0.6", lw=0.6)
+    axs[1].set(xlabel="time [ms]", ylabel="torque about the axis [N mm]")
+    axs[2].axhline(0, color="0.6", lw=0.6)
+    axs[2].set(xlabel="tip depth below the open face [mm]", ylabel="axial force [N]")
+    axs[2].legend(fontsize=7, ncol=2)
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
 def _map(ax, delta_xz: np.ndarray, extent, limit: float):
     """One contour map of a coronal slice [z, x] (NaN = indenter)."""
     levels = np.linspace(-limit, limit, 13)

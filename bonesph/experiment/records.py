@@ -31,10 +31,12 @@ __all__ = ["FORCE_COLUMNS", "ForceLog", "read_force_log", "RunProgress", "FrameE
 #: force_displacement.csv columns (units in the names; energies in mJ = N mm).
 #: force_N is the indentation force (the bone's push on the implant along -z); force_x_N,
 #: force_y_N the bone's force on it across the axis; torque_Nmm its torque about the axis;
-#: angle_deg the implant's rotation about its axis.
+#: angle_deg the implant's rotation about its axis; segment the motion segment the row's
+#: step belonged to (bonesph.sph.motion; 0 for a plain push) and path_mm the indenter's
+#: path so far (what a run in phases schedules its outputs on).
 FORCE_COLUMNS = ("step", "time_s", "displacement_mm", "force_N", "n_contact", "kinetic_mJ", "internal_mJ",
                  "plastic_mJ", "viscous_mJ", "friction_mJ", "external_mJ", "balance_error_rel", "force_x_N",
-                 "force_y_N", "torque_Nmm", "angle_deg")
+                 "force_y_N", "torque_Nmm", "angle_deg", "segment", "path_mm")
 
 CHECKPOINT_FORMAT = "bonesph-checkpoint"
 
@@ -76,7 +78,7 @@ class ForceLog:
         vals = []
         for c in self.columns:
             v = row[c]
-            vals.append(str(int(v)) if c in ("step", "n_contact") else f"{float(v):.10g}")
+            vals.append(str(int(v)) if c in ("step", "n_contact", "segment") else f"{float(v):.10g}")
         self._f.write(",".join(vals) + "\n")
         self._f.flush()
         self.rows += 1
@@ -209,9 +211,13 @@ class RunProgress:
 
 _STATE_ARRAYS = ("x", "v", "rho", "sig", "mat", "acc", "f_contact", "prescribed_force_n")
 _STATE_SCALARS = ("t", "step", "dt", "indenter_offset_mm", "indenter_speed", "indenter_force_n", "n_contact",
-                  "indenter_angle_rad", "indenter_omega_rad_s", "indenter_torque_nmm")
+                  "indenter_angle_rad", "indenter_omega_rad_s", "indenter_torque_nmm", "indenter_segment",
+                  "indenter_segment_t0", "indenter_path_mm")
 #: scalars a checkpoint of an earlier bonesph may lack: their rest values
-_STATE_SCALAR_DEFAULTS = {"indenter_angle_rad": 0.0, "indenter_omega_rad_s": 0.0, "indenter_torque_nmm": 0.0}
+_STATE_SCALAR_DEFAULTS = {"indenter_angle_rad": 0.0, "indenter_omega_rad_s": 0.0, "indenter_torque_nmm": 0.0,
+                          "indenter_segment": 0, "indenter_segment_t0": 0.0, "indenter_path_mm": 0.0}
+#: the indenter's vectors (3,), kept as attributes; an earlier checkpoint's: zero
+_STATE_VECTORS = ("indenter_velocity_mm_s", "indenter_lateral_mm", "indenter_force_vector_n")
 
 
 def save_checkpoint(path: Path, state: State, progress: RunProgress) -> None:
@@ -225,6 +231,8 @@ def save_checkpoint(path: Path, state: State, progress: RunProgress) -> None:
                 g.create_dataset(k, data=np.asarray(getattr(state, k)))
             for k in _STATE_SCALARS:
                 g.attrs[k] = getattr(state, k)
+            for k in _STATE_VECTORS:
+                g.attrs[k] = np.asarray(getattr(state, k), dtype=np.float64)
             g.attrs["energy"] = json.dumps(state.energy)
             h.attrs["progress"] = progress.to_json()
 
@@ -244,7 +252,9 @@ def load_checkpoint(path: Path) -> tuple[State, RunProgress]:
             kw = {k: g[k][()] for k in _STATE_ARRAYS}
             for k in _STATE_SCALARS:
                 v = g.attrs[k] if k in g.attrs or k not in _STATE_SCALAR_DEFAULTS else _STATE_SCALAR_DEFAULTS[k]
-                kw[k] = int(v) if k in ("step", "n_contact") else float(v)
+                kw[k] = int(v) if k in ("step", "n_contact", "indenter_segment") else float(v)
+            for k in _STATE_VECTORS:
+                kw[k] = np.asarray(g.attrs[k], dtype=np.float64) if k in g.attrs else np.zeros(3)
             kw["energy"] = json.loads(g.attrs["energy"])
             text = h.attrs["progress"]
     except OSError as exc:

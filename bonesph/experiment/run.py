@@ -181,9 +181,15 @@ class _LoopContext:
     max_steps: int | None
     #: progress.wall_s when this call's loop began [s]
     wall_before_s: float = field(init=False)
+    #: the motion segment of the last step (a row is labelled with it)
+    segment: int = field(init=False)
+    #: the loading is in phases: outputs are scheduled on the path, not the displacement
+    phased: bool = field(init=False)
 
     def __post_init__(self) -> None:
         self.wall_before_s = self.progress.wall_s
+        self.segment = int(self.stepper.state.indenter_segment)
+        self.phased = bool(self.run.case.loading.phases)
 
     @property
     def state(self):
@@ -404,17 +410,26 @@ def _loop(ctx: _LoopContext) -> None:
     Raises:
         RunInterrupted: after ``ctx.max_steps`` steps of this call.
     """
+    from bonesph.sph.motion import schedule_done
+
     st, prog, exp = ctx.state, ctx.progress, ctx.run.exp
     pace = _Pace()
     while True:
         d = st.indenter_offset_mm - exp.start_gap_mm
-        done = st.indenter_offset_mm >= _run_end(exp, ctx.run.case.loading, prog)[0] - 1e-12
-        need_arrays = d >= prog.next_frame_mm or d >= prog.next_snapshot_mm or d >= prog.next_density_mm \
-            or d >= prog.next_checkpoint_mm or done
-        if d >= prog.next_sample_mm or done:
-            _sample(ctx, d)
+        # what the outputs are scheduled on: the displacement, or in phases the path
+        s = st.indenter_path_mm if ctx.phased else d
+        if ctx.phased:
+            done = schedule_done(exp.model.motion, st)
+        else:
+            done = st.indenter_offset_mm >= _run_end(exp, ctx.run.case.loading, prog)[0] - 1e-12
+        need_arrays = s >= prog.next_frame_mm or s >= prog.next_snapshot_mm or s >= prog.next_density_mm \
+            or s >= prog.next_checkpoint_mm or done
+        ended = st.indenter_segment != ctx.segment  # a segment just ended: its last row
+        if s >= prog.next_sample_mm or done or ended:
+            _sample(ctx, d, s)
+        ctx.segment = int(st.indenter_segment)
         if need_arrays:
-            _array_outputs(ctx, d, done)
+            _array_outputs(ctx, s, d, done)
         if done:
             prog.wall_s = ctx.wall_s()
             return
@@ -428,8 +443,9 @@ def _loop(ctx: _LoopContext) -> None:
             _report(ctx, pace, d)
 
 
-def _sample(ctx: _LoopContext, d: float) -> None:
-    """One force_displacement.csv row at displacement ``d`` [mm], and the quasi-static check."""
+def _sample(ctx: _LoopContext, d: float, s: float) -> None:
+    """One force_displacement.csv row at displacement ``d`` [mm] (schedule coordinate
+    ``s``), and the quasi-static check."""
     from bonesph.sph.solver import energy_balance
 
     st, prog, case = ctx.state, ctx.progress, ctx.run.case
@@ -440,23 +456,25 @@ def _sample(ctx: _LoopContext, d: float) -> None:
                     "friction_mJ": e["friction_dissipation"], "external_mJ": e["external_work"],
                     "balance_error_rel": e["balance_error_rel"], "force_x_N": float(st.indenter_force_vector_n[0]),
                     "force_y_N": float(st.indenter_force_vector_n[1]), "torque_Nmm": st.indenter_torque_nmm,
-                    "angle_deg": math.degrees(st.indenter_angle_rad)})
+                    "angle_deg": math.degrees(st.indenter_angle_rad), "segment": ctx.segment,
+                    "path_mm": st.indenter_path_mm})
     prog.rows = ctx.log.rows
-    while prog.next_sample_mm <= d:
+    while prog.next_sample_mm <= s:
         prog.next_sample_mm += case.output.sample_mm
     _kinetic_check(prog, st, e, case.loading, ctx.run.echo, d)
 
 
-def _array_outputs(ctx: _LoopContext, d: float, done: bool) -> None:
+def _array_outputs(ctx: _LoopContext, s: float, d: float, done: bool) -> None:
     """The outputs that need the particle arrays (snapshots, frames, density volumes)
-    and the checkpoint, those due at displacement ``d`` [mm] (all of them when ``done``)."""
+    and the checkpoint, those due at schedule coordinate ``s`` (displacement ``d``) [mm]
+    (all of them when ``done``)."""
     prog, stepper = ctx.progress, ctx.stepper
     # catch ejecta, bring the arrays to the host (on a GPU), check them
     prog.ejected_particles_held = max(prog.ejected_particles_held, stepper.check())
     st = stepper.state
-    ctx.post.outputs(st, d, prog, done)
-    if d >= prog.next_checkpoint_mm or done:
-        while prog.next_checkpoint_mm <= d:
+    ctx.post.outputs(st, s, d, prog, done, phased=ctx.phased)
+    if s >= prog.next_checkpoint_mm or done:
+        while prog.next_checkpoint_mm <= s:
             prog.next_checkpoint_mm += ctx.run.case.output.checkpoint_mm
         prog.wall_s = ctx.wall_s()
         stepper.reset_neighbours()
@@ -483,11 +501,15 @@ def _report(ctx: _LoopContext, pace: _Pace, d: float) -> None:
     rate = pace.steps_seg / max(now - pace.t_seg, 1e-9)
     # the travel per step at the steady speed: during the start-up ramp the current
     # speed would put the first estimates at hours (132 min on the demo's cone)
-    speed = max(st.indenter_speed, exp.model.loading.indenter_speed_mm_s)
+    speed = max(abs(st.indenter_speed), exp.model.loading.indenter_speed_mm_s)
     per_step = max(st.dt * max(speed, 1e-300), 1e-300)
-    end, d_from = _run_end(exp, ctx.run.case.loading, ctx.progress)
-    eta = max(end - st.indenter_offset_mm, 0.0) / per_step / max(rate, 1e-9)
-    ctx.reporter.update(st.indenter_offset_mm, d - d_from, st.indenter_force_n, rate, eta, total=end)
+    if ctx.phased:  # the path (of the fastest surface point) against its planned total
+        end, d_from, where = float(exp.derived["path_mm"]), 0.0, st.indenter_path_mm
+    else:
+        end, d_from = _run_end(exp, ctx.run.case.loading, ctx.progress)
+        where = st.indenter_offset_mm
+    eta = max(end - where, 0.0) / per_step / max(rate, 1e-9)
+    ctx.reporter.update(where, d - d_from, st.indenter_force_n, rate, eta, total=end)
     if now - pace.t_seg > 30:
         pace.t_seg, pace.steps_seg = now, 0
 
@@ -514,7 +536,7 @@ def _kinetic_check(prog: RunProgress, st, e: dict, lo, echo, d: float) -> None:
         if st.indenter_force_n >= lo.zero_force_n and e["internal"] > 0:
             prog.zeroed = True
             prog.zero_displacement_mm = d
-            if lo.depth_from == "zero_force":
+            if lo.depth_from == "zero_force" and not lo.phases:
                 echo(f"re-zeroed: the force reached {lo.zero_force_n:g} N at {d:.3f} mm past contact; the depth "
                      f"is counted from here ({lo.depth_mm:g} mm to go)")
         else:
@@ -569,7 +591,8 @@ class _Post:
 
         m = self.exp.model
         rho = deposit(st.x[self.bone], m.mass[self.bone], self.grid)
-        keep = outside_indenter(self.grid, m.loading.indenter, st.indenter_offset_mm)
+        keep = outside_indenter(self.grid, m.loading.indenter, st.indenter_offset_mm, shift_mm=st.indenter_lateral_mm,
+                                angle_rad=st.indenter_angle_rad)
         return compaction_delta(rho, self.rho0, keep, tissue_density=self.tissue,
                                 sigma_mm=self.case.output.smoothing_mm, voxel_mm=self.grid.voxel_mm), rho
 
@@ -582,10 +605,14 @@ class _Post:
             if f.name not in keep:
                 f.unlink()
 
-    def outputs(self, st, d: float, prog: RunProgress, done: bool) -> None:
+    def outputs(self, st, s: float, d: float, prog: RunProgress, done: bool, phased: bool = False) -> None:
+        """The outputs due at schedule coordinate ``s`` [mm] (the displacement, or in phases
+        the path), labelled with the displacement ``d``."""
         o = self.case.output
         delta = rho = None
-        if o.video and ((d >= prog.next_frame_mm and d >= 0) or done):
+        if not phased and d < 0:  # nothing to see before contact
+            s = -1.0
+        if o.video and ((s >= prog.next_frame_mm and s >= 0) or done):
             delta, rho = self.delta(st)
             name = f"frame_{len(prog.frames):04d}.npy"
             (self.out / "frames").mkdir(exist_ok=True)
@@ -593,18 +620,19 @@ class _Post:
 
             with atomic_path(self.out / "frames" / name) as tmp:
                 np.save(tmp, np.stack([delta[:, self.j, :].astype(np.float32)]))
-            prog.frames.append({"file": name, "depth_mm": d})
-            while prog.next_frame_mm <= d:
+            prog.frames.append({"file": name, "depth_mm": d, "path_mm": st.indenter_path_mm})
+            while prog.next_frame_mm <= s:
                 prog.next_frame_mm += o.frame_mm
-        if (d >= prog.next_snapshot_mm and d >= 0) or done:
+        if (s >= prog.next_snapshot_mm and s >= 0) or done:
             self.snapshot(st, d, prog)
-            while prog.next_snapshot_mm <= d:
+            while prog.next_snapshot_mm <= s:
                 prog.next_snapshot_mm += o.snapshot_mm
-        if (d >= prog.next_density_mm and d >= 0) or done:
+        if (s >= prog.next_density_mm and s >= 0) or done:
             if delta is None:
                 delta, rho = self.delta(st)
-            self.density_outputs(rho, d, delta, prog)
-            while prog.next_density_mm <= d:
+            self.density_outputs(rho, d, delta, prog, tag=f"{len(prog.compaction_by_depth):03d}_{d:05.2f}mm"
+                                 if phased else None)
+            while prog.next_density_mm <= s:
                 prog.next_density_mm += o.density_mm
 
     def snapshot(self, st, d: float, prog: RunProgress) -> None:
@@ -627,14 +655,15 @@ class _Post:
         prog.snapshots.append({"file": f"snapshots/{name}", "depth_mm": d, "time_s": st.t})
         write_pvd(self.out / "snapshots.pvd", [(s["depth_mm"], s["file"]) for s in prog.snapshots])
 
-    def density_outputs(self, rho: np.ndarray, d: float, delta: np.ndarray, prog: RunProgress) -> None:
+    def density_outputs(self, rho: np.ndarray, d: float, delta: np.ndarray, prog: RunProgress,
+                        tag: str | None = None) -> None:
         import tifffile
 
         from bonesph.analysis.compaction import G_PER_CM3, figure_of_merit
         from bonesph.experiment.figures import plot_compaction_map
         from bonesph.io.atomic import atomic_path
 
-        tag = f"{d:05.2f}mm"
+        tag = tag or f"{d:05.2f}mm"
         (self.out / "density").mkdir(exist_ok=True)
         v = self.grid.voxel_mm
         with atomic_path(self.out / "density" / f"density_{tag}.tif") as tmp:
@@ -669,6 +698,13 @@ def _extent(grid) -> tuple[float, float, float, float]:
             grid.origin_mm[2], grid.origin_mm[2] + grid.shape_zyx[0] * grid.voxel_mm)
 
 
+def _schedule_finished(exp, state) -> bool:
+    """Whether the state has run through every motion segment (a run in phases)."""
+    from bonesph.sph.motion import schedule_done
+
+    return schedule_done(exp.model.motion, state)
+
+
 def _depth_reached(case: Case, proc: dict, log) -> bool:
     """Whether the run reached its depth (counted as the case says) before the room above
     the fixed bottom ran out."""
@@ -689,15 +725,31 @@ def summarise(case: Case, exp, out: Path, prog: RunProgress, state) -> dict:
 
     out = Path(out)
     log = read_force_log(out / "force_displacement.csv")
-    proc = processed_curve(log["displacement_mm"], log["force_N"], zero_force_n=case.loading.zero_force_n)
-    plot_force_curve(out / "force_displacement.png", log["displacement_mm"], log["force_N"], proc,
+    phases = exp.derived.get("phases")
+    if phases:  # the study's curve is the first push: the rows up to the first outward move
+        from bonesph.experiment.figures import plot_phase_curves
+
+        inward = [s["segment"] for s in phases if s["axial_mm_s"] > 0 and s["kind"] in ("push", "insert")]
+        seg = np.asarray(log["segment"], np.int64)
+        first = np.flatnonzero(~np.isin(seg, inward))
+        n_in = int(first[0]) if first.size else seg.size
+        curve = {k: v[:n_in] for k, v in log.items()}
+        name = case.indenter.mesh and Path(case.indenter.mesh).name or f"{case.indenter.tip} rod"
+        plot_phase_curves(out / "phases.png", log, phases, title=f"{case.name}: {name}")
+    else:
+        curve = log
+    proc = processed_curve(curve["displacement_mm"], curve["force_N"], zero_force_n=case.loading.zero_force_n)
+    plot_force_curve(out / "force_displacement.png", curve["displacement_mm"], curve["force_N"], proc,
                      title=f"{case.name}: {case.indenter.tip} tip, {case.indenter.diameter_mm:g} mm")
     if case.output.video and prog.frames:
         frames = [np.load(out / "frames" / f["file"])[0] for f in prog.frames]
         depths = [f["depth_mm"] for f in prog.frames]
-        d_log = np.asarray(log["displacement_mm"], float)
-        forces = (np.interp(depths, d_log, log["force_N"]).tolist()
-                  if d_log.size else None)
+        # the force at each frame: read along the path (the displacement is not monotone in phases)
+        key, x_log = ("path_mm", log["path_mm"]) if phases else ("depth_mm", log["displacement_mm"])
+        x_log = np.asarray(x_log, float)
+        at = [f.get(key, f["depth_mm"]) for f in prog.frames]
+        forces = (np.interp(at, x_log, log["force_N"]).tolist()
+                  if x_log.size else None)
         write_video(out / "compaction", frames, depths, _extent(_density_grid(case, exp)), title=f"{case.name}",
                     forces=forces)
     steps = int(state.step)
@@ -727,5 +779,14 @@ def summarise(case: Case, exp, out: Path, prog: RunProgress, state) -> dict:
         "energy_balance_error_rel": float(log["balance_error_rel"][-1]) if log["balance_error_rel"].size else None,
         "derived": exp.derived,
     }
+    if phases:
+        from bonesph.experiment.phases import phase_summary
+
+        ph = phase_summary(log, phases)
+        summary.update({k: ph[k] for k in ("peak_insertion_torque_nmm", "peak_pullout_force_n",
+                                           "peak_push_in_force_n")})
+        summary["cycles"] = ph["cycles"]
+        summary["phases"] = ph["segments"]
+        summary["depth_reached"] = bool(_schedule_finished(exp, state))
     write_json(out / "summary.json", summary)
     return summary

@@ -49,6 +49,8 @@ __all__ = [
     "FunctionIndenter",
     "MeshIndenter",
     "mesh_indenter",
+    "tilted_axis",
+    "rotation_from_z",
     "PACK_HEADER",
     "cone_length_mm",
 ]
@@ -205,8 +207,10 @@ class Indenter:
         centre_xy: Sequence[float] = (0.0, 0.0),
         tip_z: float = 0.0,
         length_mm: float = 15.0,
+        axis: Sequence[float] = _Z_AXIS,
     ) -> RevolvedIndenter:
-        """Flat-ended cylinder (the study's flat tip), axis +z, flat face at ``tip_z``.
+        """Flat-ended cylinder (the study's flat tip), axis +z (or ``axis``: an implant
+        tilted about its tip), flat face at ``tip_z``.
 
         The face (outward normal +z) faces the bone; the cylinder extends from it to the
         back cap at ``tip_z - length_mm``.
@@ -224,6 +228,7 @@ class Indenter:
         return Indenter.revolved(
             [(0.0, 0.0), (R, 0.0), (R, -L), (0.0, -L)],
             origin=(cx, cy, float(tip_z)),
+            axis=axis,
             name="flat",
             parameters={"diameter_mm": d, "length_mm": L},
         )
@@ -235,8 +240,10 @@ class Indenter:
         centre_xy: Sequence[float] = (0.0, 0.0),
         tip_z: float = 0.0,
         length_mm: float = 15.0,
+        axis: Sequence[float] = _Z_AXIS,
     ) -> RevolvedIndenter:
-        """Conical tip on a cylindrical shank, axis +z, vertex at ``tip_z`` pointing +z.
+        """Conical tip on a cylindrical shank, axis +z (or ``axis``), vertex at ``tip_z``
+        pointing along the axis.
 
         The cone (full included angle ``vertex_angle_deg``) widens from the vertex, back
         towards -z, to the shank's diameter over ``cone_length_mm(diameter, angle)``
@@ -270,6 +277,7 @@ class Indenter:
         return Indenter.revolved(
             [(0.0, 0.0), (R, -Lc), (R, -L), (0.0, -L)],
             origin=(cx, cy, float(tip_z)),
+            axis=axis,
             name="cone",
             parameters={
                 "diameter_mm": d,
@@ -692,92 +700,126 @@ class MeshIndenter(Indenter):
     """A meshed implant: its signed distance sampled on a grid (:mod:`bonesph.sph.mesh_sdf`).
 
     The mesh's own frame: the implant's axis is the mesh's z axis (x = y = 0), its tip
-    (the end that enters the bone first) at the mesh's largest z. The body is placed by
-    ``shift`` (mesh -> world) and moves along +z.
+    (the end that enters the bone first) at the mesh's largest z. The body is placed with
+    its tip at ``tip`` and its axis along ``axis`` (the mesh turned from +z onto it), and
+    moves along the axis. The grid samples the placed body relative to its tip.
 
     Attributes:
-        grid: the signed distance on a grid, in the mesh's frame.
-        shift: mesh frame -> world frame translation [mm] (3,).
+        grid: the signed distance on a grid, relative to the tip (the placed body
+            minus ``tip``).
+        tip: the tip's world position at offset 0 [mm] (3,).
         radius_mm: largest distance of a vertex from the axis [mm].
-        z_range: (lowest, highest) vertex z in the mesh frame [mm].
+        length_mm: the body's extent behind the tip along the axis [mm].
         name: label; source: the mesh file; mesh_info: triangles, volume, area.
+        axis: the unit axis (3,).
     """
 
     grid: Any
-    shift: np.ndarray
+    tip: np.ndarray
     radius_mm: float  # type: ignore[assignment]
-    z_range: tuple[float, float]
+    length_mm: float
     name: str = "mesh"
     source: str = ""
     mesh_info: dict[str, Any] = field(default_factory=dict)
     axis: np.ndarray = field(default_factory=lambda: np.array(_Z_AXIS))
 
     def __post_init__(self) -> None:
-        self.shift.setflags(write=False)
+        self.tip.setflags(write=False)
 
     @property
     def tip_z(self) -> float:
-        return float(self.z_range[1] + self.shift[2])
+        return float(self.tip[2])
 
     @property
     def axis_point_mm(self) -> np.ndarray:
-        return np.array([self.shift[0], self.shift[1], self.tip_z])
+        return np.array(self.tip, dtype=np.float64)
 
     def bounding_box(self, offset_mm: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        c = self.shift + np.array([0.0, 0.0, float(offset_mm)])
+        o = self.tip + float(offset_mm) * self.axis
         r = self.radius_mm
-        return (np.array([c[0] - r, c[1] - r, self.z_range[0] + c[2]]),
-                np.array([c[0] + r, c[1] + r, self.z_range[1] + c[2]]))
+        return _circle_box(o, self.axis, np.array([r, r]), np.array([-self.length_mm, 0.0]))
 
     def translate(self, dz_mm: float) -> MeshIndenter:
-        return MeshIndenter(grid=self.grid, shift=self.shift + np.array([0.0, 0.0, float(dz_mm)]),
-                            radius_mm=self.radius_mm, z_range=self.z_range, name=self.name, source=self.source,
-                            mesh_info=dict(self.mesh_info))
+        return MeshIndenter(grid=self.grid, tip=self.tip + float(dz_mm) * self.axis, radius_mm=self.radius_mm,
+                            length_mm=self.length_mm, name=self.name, source=self.source,
+                            mesh_info=dict(self.mesh_info), axis=self.axis.copy())
 
     def describe(self) -> dict[str, Any]:
         g = self.grid
         return {"kind": "mesh", "name": self.name, "source": self.source, "mesh": dict(self.mesh_info),
-                "shift_mm": self.shift.tolist(), "tip_z_mm": self.tip_z, "radius_mm": self.radius_mm,
+                "tip_mm": self.tip.tolist(), "axis": self.axis.tolist(), "radius_mm": self.radius_mm,
+                "length_mm": self.length_mm,
                 "sdf_grid": {"spacing_mm": g.spacing, "band_mm": g.band, "shape_xyz": list(g.shape_xyz)}}
 
     def sdf(self, points: np.ndarray, offset_mm: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.shift - np.array([0.0, 0.0, float(offset_mm)])
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.tip - float(offset_mm) * self.axis
         return self.grid.evaluate(p)
 
     def pack(self) -> np.ndarray:
         """Packed float64 parameters for :func:`bonesph.sph.grid_sdf.grid_sdf_point`: the
-        revolved header (kind -1, the axis point at the tip, +z, the bounding cylinder),
-        then the grid in the world frame at offset 0 (layout: that module's docstring)."""
+        revolved header (kind -1, the axis point at the tip, the axis, the bounding
+        cylinder), then the grid in the world frame at offset 0 (layout: that module's
+        docstring)."""
         from bonesph.sph.grid_sdf import G_BAND, G_ORIGIN, G_SHAPE, G_SPACING, G_VALUES, GRID_KIND
 
         g = self.grid
         nx, ny, nz = g.shape_xyz
         out = np.empty(G_VALUES + nx * ny * nz, dtype=np.float64)
         out[0] = GRID_KIND
-        out[1:4] = (self.shift[0], self.shift[1], self.tip_z)
-        out[4:7] = _Z_AXIS
+        out[1:4] = self.tip
+        out[4:7] = self.axis
         out[7] = self.radius_mm
-        out[8] = self.z_range[0] - self.z_range[1]
+        out[8] = -self.length_mm
         out[9] = 0.0
         out[G_SHAPE:G_SHAPE + 3] = (nx, ny, nz)
-        out[G_ORIGIN:G_ORIGIN + 3] = np.asarray(g.origin) + self.shift
+        out[G_ORIGIN:G_ORIGIN + 3] = np.asarray(g.origin) + self.tip
         out[G_SPACING] = g.spacing
         out[G_BAND] = g.band
         out[G_VALUES:] = g.phi.reshape(-1)
         return out
 
 
+def tilted_axis(tilt_deg: float, azimuth_deg: float = 0.0) -> np.ndarray:
+    """The unit axis tilted from +z by ``tilt_deg`` towards the azimuth ``azimuth_deg``
+    in x-y (0: +x, 90: +y): (sin t cos a, sin t sin a, cos t)."""
+    t, a = math.radians(tilt_deg), math.radians(azimuth_deg)
+    if not 0.0 <= tilt_deg < 90.0:
+        raise InputError(f"tilt {tilt_deg!r} deg is outside [0, 90)",
+                         "give the implant axis's angle from the z axis in degrees, e.g. 20")
+    return np.array([math.sin(t) * math.cos(a), math.sin(t) * math.sin(a), math.cos(t)])
+
+
+def rotation_from_z(axis) -> np.ndarray:
+    """The rotation matrix turning +z onto the unit ``axis`` about z x axis (identity
+    for +z)."""
+    a = _unit_axis(axis)
+    c = float(a[2])
+    k = np.array([-a[1], a[0], 0.0])  # z x a
+    s = float(np.linalg.norm(k))
+    if s < 1e-15:
+        if c > 0:
+            return np.eye(3)
+        raise InputError("the implant axis points out of the bone (-z)", "tilt it by less than 90 deg")
+    k /= s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * K @ K
+
+
 def mesh_indenter(mesh, *, spacing_mm: float, centre_xy: Sequence[float] = (0.0, 0.0), tip_z: float = 0.0,
-                  name: str = "mesh", source: str = "") -> MeshIndenter:
+                  axis: Sequence[float] = _Z_AXIS, name: str = "mesh", source: str = "") -> MeshIndenter:
     """A :class:`MeshIndenter` from a checked mesh (:func:`bonesph.sph.mesh_sdf.load_mesh`),
-    its SDF sampled at ``spacing_mm``, its axis at ``centre_xy`` and its tip at ``tip_z``."""
+    its tip at (centre_xy, tip_z), its axis turned from +z onto ``axis``, its SDF sampled
+    at ``spacing_mm``."""
     from bonesph.sph.mesh_sdf import mesh_grid_sdf
 
-    grid = mesh_grid_sdf(mesh, spacing_mm)
     v = np.asarray(mesh.vertices, float)
     cx, cy = _xy(centre_xy)
-    z_range = (float(v[:, 2].min()), float(v[:, 2].max()))
-    shift = np.array([cx, cy, float(tip_z) - z_range[1]])
+    z_top = float(v[:, 2].max())
+    R = rotation_from_z(axis)
+    placed = mesh.copy()
+    placed.vertices = (v - np.array([0.0, 0.0, z_top])) @ R.T  # the tip at the origin, the axis turned
+    grid = mesh_grid_sdf(placed, spacing_mm)
     info = {"triangles": int(len(mesh.faces)), "volume_mm3": float(mesh.volume), "area_mm2": float(mesh.area)}
-    return MeshIndenter(grid=grid, shift=shift, radius_mm=float(np.hypot(v[:, 0], v[:, 1]).max()), z_range=z_range,
-                        name=name, source=source, mesh_info=info)
+    return MeshIndenter(grid=grid, tip=np.array([cx, cy, float(tip_z)]), radius_mm=float(np.hypot(v[:, 0], v[:, 1]).max()),
+                        length_mm=z_top - float(v[:, 2].min()), name=name, source=source, mesh_info=info,
+                        axis=R @ np.array(_Z_AXIS))

@@ -73,6 +73,8 @@ class Loading:
         roller: indices of particles with some velocity components held at zero
             (rollers, symmetry planes, lateral confinement), int64.
         roller_axes: which components, bool shape (len(roller), 3) or (3,).
+        segments: the indenter's motion in phases (:mod:`bonesph.sph.motion`); empty:
+            the one segment of the speed, ramp and stop above (:meth:`motion`).
     """
 
     indenter: Any = None
@@ -88,6 +90,16 @@ class Loading:
     prescribed_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     roller: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     roller_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    segments: tuple = ()
+
+    def motion(self) -> tuple:
+        """The indenter's motion segments (:class:`bonesph.sph.motion.Segment`)."""
+        if self.segments:
+            return self.segments
+        from bonesph.sph.motion import Segment
+
+        return (Segment.legacy(self.indenter_speed_mm_s, self.angular_speed_rad_s, self.ramp_time_s,
+                               self.stop_offset_mm),)
 
     def indenter_velocity(self, t: float, offset_mm: float = 0.0) -> float:
         """Indenter speed at time t [mm/s] (half-sine ramp, then constant, 0 once stopped)."""
@@ -174,6 +186,9 @@ class Model:
     m_min: float = field(init=False, repr=False)
     indenter_params: np.ndarray | None = field(init=False, repr=False)
     c_sound32: np.ndarray = field(init=False, repr=False)
+    motion: tuple = field(init=False, repr=False)
+    indenter_axis: np.ndarray = field(init=False, repr=False)
+    indenter_rim_mm: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.stress_scale is None:
@@ -185,6 +200,10 @@ class Model:
             "indenter_params": (np.ascontiguousarray(self.loading.indenter.pack(), dtype=np.float64)
                                 if hasattr(self.loading.indenter, "pack") else None),
             "c_sound32": np.ascontiguousarray(self.c_sound, dtype=np.float32),
+            "motion": self.loading.motion(),
+            "indenter_axis": (np.asarray(self.loading.indenter.axis, dtype=np.float64)
+                              if self.loading.indenter is not None else np.array([0.0, 0.0, 1.0])),
+            "indenter_rim_mm": float(getattr(self.loading.indenter, "radius_mm", 0.0) or 0.0),
         }
         for k, v in derived.items():
             object.__setattr__(self, k, v)  # the frozen dataclass's own initialisation
@@ -212,8 +231,13 @@ class State:
         acc: accelerations [mm/s^2] (n, 3) at t.
         f_contact: contact forces on the particles [N] (n, 3) at t.
         t: time [s]; step: step count; dt: last step [s].
-        indenter_offset_mm: indenter displacement along +z from its start [mm].
-        indenter_speed: its speed over the last step [mm/s].
+        indenter_offset_mm: indenter displacement along its axis from its start [mm].
+        indenter_speed: its speed along the axis over the last step [mm/s].
+        indenter_velocity_mm_s: its velocity over the last step [mm/s] (3,), world frame.
+        indenter_lateral_mm: its displacement across its axis [mm] (3,).
+        indenter_segment: the motion segment it is in (:mod:`bonesph.sph.motion`);
+            indenter_segment_t0 when that segment began [s]; indenter_path_mm the path
+            of its fastest surface point (at least the reference speed) [mm].
         indenter_force_n: force the bone exerts on the indenter along -z, i.e. the
             indentation force (positive when pushing in) [N].
         indenter_angle_rad: the indenter's rotation about its axis [rad];
@@ -244,6 +268,11 @@ class State:
     indenter_omega_rad_s: float = 0.0
     indenter_torque_nmm: float = 0.0
     indenter_force_vector_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    indenter_velocity_mm_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    indenter_lateral_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    indenter_segment: int = 0
+    indenter_segment_t0: float = 0.0
+    indenter_path_mm: float = 0.0
     prescribed_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     energy: dict = field(default_factory=lambda: {k: 0.0 for k in ENERGY_TERMS})
 

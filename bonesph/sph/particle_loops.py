@@ -526,12 +526,13 @@ def stress_power_body(i, sig, D, m, rho, diss, p1, pd):
 
 
 @device_function
-def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts,
+              f_pres):
     """Leapfrog kick of particle i with its kinematic constraints (fixed, roller
     components, prescribed velocity), and the work of the forces of a^n over the step
     with the mean velocity vbar = (v_old + v_new)/2, into e_parts[:, i]:
     (contact work rate, damping dissipation rate, kinetic energy, indenter work rate,
-    prescribed-velocity work rate). f_pres[i] is the force holding a prescribed velocity,
+    prescribed-velocity work rate; the indenter moves at (ivx, ivy, ivz)). f_pres[i] is the force holding a prescribed velocity,
     m (v_p - v_free)/dt [N]."""
     e0 = 0.0 * dt
     e1 = 0.0 * dt
@@ -556,7 +557,7 @@ def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, 
     e_parts[0, i] = e0
     e_parts[1, i] = e1
     e_parts[2, i] = e2
-    e_parts[3, i] = f_contact[i, 2] * ivz
+    e_parts[3, i] = f_contact[i, 0] * ivx + f_contact[i, 1] * ivy + f_contact[i, 2] * ivz
     e_parts[4, i] = e4
 
 
@@ -619,10 +620,11 @@ def xsph_body(i, v, m, rho, rows, jlist, w, eps, dv):
 
 
 @device_function
-def contact_body(i, x, v, acc, mass, dt, ivz, offset, angle, omega, params, contact_radius, stiffness, mu, v_reg,
-                 f_out, diss_out, flag_out, torque_out, out9):
-    """Penalty contact with Coulomb friction on particle i (a packed indenter moving along
-    +z at ivz and turning about its axis at omega, turned by angle): the friction acts on
+def contact_body(i, x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, omega, params, contact_radius,
+                 stiffness, mu, v_reg, f_out, diss_out, flag_out, torque_out, out9):
+    """Penalty contact with Coulomb friction on particle i (a packed indenter displaced by
+    offset along its axis and (lx, ly, lz) across it, moving at (ivx, ivy, ivz) and turning
+    about its axis at omega, turned by angle): the friction acts on
     the trial slip v + dt a and is capped at m |v_t| / dt (stick within the step), see
     bonesph.sph.contact. Writes the particle's contact force [N], its friction
     dissipation rate [mJ/s], 1/0 in contact and its torque on the indenter [N mm]."""
@@ -635,8 +637,8 @@ def contact_body(i, x, v, acc, mass, dt, ivz, offset, angle, omega, params, cont
         tx += dt * acc[i, 0]
         ty += dt * acc[i, 1]
         tz += dt * acc[i, 2]
-    flag = contact_force_point(x[i, 0], x[i, 1], x[i, 2], tx, ty, tz, 0.0 * ivz, 0.0 * ivz, ivz, offset, angle, omega,
-                               params, contact_radius, stiffness, mu, v_reg, cap, out9)
+    flag = contact_force_point(x[i, 0] - lx, x[i, 1] - ly, x[i, 2] - lz, tx, ty, tz, ivx, ivy, ivz, offset, angle,
+                               omega, params, contact_radius, stiffness, mu, v_reg, cap, out9)
     f_out[i, 0] = out9[0]
     f_out[i, 1] = out9[1]
     f_out[i, 2] = out9[2]

@@ -11,13 +11,10 @@ import math
 
 import numpy as np
 
+from bonesph.errors import SolverError
 from bonesph.sph.model import Model, State
 
 __all__ = ["SolverError", "stable_time_step", "stable_step_for", "book_kick", "check_state", "energy_balance"]
-
-
-class SolverError(RuntimeError):
-    """The run cannot go on: NaN, escaping particles, an unstable time step."""
 
 
 #: the contact spring's step over cfl x sqrt(m/k): leapfrog's limit for a spring alone,

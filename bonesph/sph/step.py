@@ -32,11 +32,14 @@ scalars (time, step, indenter, energies) after every step, and in its arrays aft
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bonesph.errors import InputError
 from bonesph.sph.backends import DEVICES, cuda_available
 from bonesph.sph.model import Model, State
+from bonesph.sph.motion import move_indenter
 from bonesph.sph.solver import SolverError, book_kick, check_state, stable_step_for
 
 __all__ = ["Workspace", "Stepper", "make_stepper", "make_backend", "initial_state", "advance", "rest_state"]
@@ -113,8 +116,9 @@ def _v_reg(model: Model, st: State) -> float:
     speed of the indenter (its translation, or its rim's speed omega r_max when it turns)."""
     from bonesph.sph.contact import DEFAULT_V_REG_FRACTION
 
-    rim = abs(st.indenter_omega_rad_s) * float(getattr(model.loading.indenter, "radius_mm", 0.0))
-    return DEFAULT_V_REG_FRACTION * max(abs(st.indenter_speed), rim)
+    rim = abs(st.indenter_omega_rad_s) * model.indenter_rim_mm
+    v = st.indenter_velocity_mm_s
+    return DEFAULT_V_REG_FRACTION * max(math.sqrt(float(v @ v)), rim)
 
 
 def _accelerations(model: Model, st: State, be, pairs, dt: float) -> None:
@@ -143,10 +147,8 @@ def advance(model: Model, st: State, be, dt: float) -> None:
     book_kick(model, st, be.kick(st, dt), dt, be.prescribed_force)
     be.drift(st, dt)
     if lo.indenter is not None:
-        st.indenter_omega_rad_s = lo.indenter_angular_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
-        st.indenter_speed = lo.indenter_velocity(st.t + 0.5 * dt, st.indenter_offset_mm)
-        st.indenter_offset_mm += dt * st.indenter_speed
-        st.indenter_angle_rad += dt * st.indenter_omega_rad_s
+        move_indenter(model.motion, st, dt, axis=model.indenter_axis, v_ref=lo.indenter_speed_mm_s,
+                      rim_mm=model.indenter_rim_mm)
     # 3-6: neighbours, velocity gradient, density, stress
     pairs = be.neighbours(st)
     be.gradient(st, pairs)

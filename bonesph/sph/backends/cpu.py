@@ -47,8 +47,9 @@ class CpuBackend:
         n = m.n
         e_parts = self._buf("e_parts", (5, n), np.float64)
         self.f_pres = self._buf("f_pres", (n, 3), np.float64)
+        iv = st.indenter_velocity_mm_s
         self.k.kick(st.v, st.acc, dt, m.mass, c.fixed, c.roller, c.prescribed, c.prescribed_velocity, st.f_contact,
-                    st.indenter_speed, m.settings.damping_per_s, e_parts, self.f_pres)
+                    iv[0], iv[1], iv[2], m.settings.damping_per_s, e_parts, self.f_pres)
         return e_parts.sum(axis=1)
 
     def prescribed_force(self) -> np.ndarray:
@@ -154,14 +155,18 @@ class CpuBackend:
             diss = self._buf("contact_diss", (n,), np.float64)
             flag = self._buf("contact_flag", (n,), np.int64)
             torque = self._buf("contact_torque", (n,), np.float64)
-            self.k.contact(st.x, st.v, st.acc, m.mass, dt, st.indenter_speed, st.indenter_offset_mm,
-                           st.indenter_angle_rad, st.indenter_omega_rad_s, m.indenter_params, lo.contact_radius_mm,
+            iv, lat = st.indenter_velocity_mm_s, st.indenter_lateral_mm
+            self.k.contact(st.x, st.v, st.acc, m.mass, dt, iv[0], iv[1], iv[2], lat[0], lat[1], lat[2],
+                           st.indenter_offset_mm, st.indenter_angle_rad, st.indenter_omega_rad_s, m.indenter_params, lo.contact_radius_mm,
                            lo.contact_stiffness_n_per_mm, lo.friction_coefficient, v_reg, f, diss, flag, torque)
             st.f_contact = f
             total = f.sum(axis=0, dtype=np.float64)
             return (float(total @ np.asarray(lo.indenter.axis)), int(flag.sum()), float(diss.sum(dtype=np.float64)),
                     float(torque.sum(dtype=np.float64)), total)
-        res = contact_forces(st.x, st.v, lo.indenter, st.indenter_offset_mm, np.array([0.0, 0.0, st.indenter_speed]),
+        # the indenter moved across its axis by lateral: the particles moved back by it instead
+        lat = np.asarray(st.indenter_lateral_mm, dtype=np.float64)
+        res = contact_forces(st.x - lat if lat.any() else st.x, st.v, lo.indenter, st.indenter_offset_mm,
+                             np.asarray(st.indenter_velocity_mm_s, dtype=np.float64),
                              contact_radius_mm=lo.contact_radius_mm, stiffness_n_per_mm=lo.contact_stiffness_n_per_mm,
                              friction_coefficient=lo.friction_coefficient, v_reg=v_reg, masses=m.mass,
                              dt=dt if dt > 0 else None, accelerations=st.acc, angle_rad=st.indenter_angle_rad,

@@ -369,13 +369,13 @@ def xsph_correction(v, m, rho, rows, jlist, w, eps, dv):
 
 
 @_TwoWay
-def contact(x, v, acc, mass, dt, ivz, offset, angle, omega, params, contact_radius, stiffness, mu, v_reg, f_out,
-            diss_out, flag_out, torque_out):
+def contact(x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, omega, params, contact_radius, stiffness,
+            mu, v_reg, f_out, diss_out, flag_out, torque_out):
     """Contact forces of a packed indenter on every particle (see contact_body)."""
     for i in nb.prange(x.shape[0]):
         out10 = np.empty(10)
-        dev.contact_body(i, x, v, acc, mass, dt, ivz, offset, angle, omega, params, contact_radius, stiffness, mu,
-                         v_reg, f_out, diss_out, flag_out, torque_out, out10)
+        dev.contact_body(i, x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, omega, params,
+                         contact_radius, stiffness, mu, v_reg, f_out, diss_out, flag_out, torque_out, out10)
 
 
 @_TwoWay
@@ -393,10 +393,11 @@ def stress_power(sig, D, m, rho, diss, p1, pd):
 
 
 @_TwoWay
-def kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+def kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts, f_pres):
     """Leapfrog kick with constraints and the per-particle energy parts (kick_body)."""
     for i in nb.prange(v.shape[0]):
-        dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres)
+        dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping,
+                      e_parts, f_pres)
 
 
 @_TwoWay

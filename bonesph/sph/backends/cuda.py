@@ -107,7 +107,8 @@ class CudaBackend:
     def kick(self, st: State, dt: float) -> list:
         k, s = self.k, self.m.settings
         k.k_kick[self._bl(), k.THREADS](self.v, self.acc, dt, self.mass, self.fixed, self.roller, self.pres,
-                                        self.pres_v, self.f_contact, st.indenter_speed, s.damping_per_s,
+                                        self.pres_v, self.f_contact, *(float(c) for c in st.indenter_velocity_mm_s),
+                                        s.damping_per_s,
                                         self.e_parts, self.f_pres)
         return [k.device_sum(self.e_parts[r]) for r in range(5)]
 
@@ -207,7 +208,9 @@ class CudaBackend:
 
     def contact(self, st: State, dt: float, v_reg: float) -> tuple[float, int, float, float, np.ndarray]:
         k, lo = self.k, self.m.loading
-        k.k_contact[self._bl(), k.THREADS](self.x, self.v, self.acc, self.mass, dt, st.indenter_speed,
+        iv, lat = st.indenter_velocity_mm_s, st.indenter_lateral_mm
+        k.k_contact[self._bl(), k.THREADS](self.x, self.v, self.acc, self.mass, dt, float(iv[0]), float(iv[1]),
+                                           float(iv[2]), float(lat[0]), float(lat[1]), float(lat[2]),
                                            st.indenter_offset_mm, st.indenter_angle_rad, st.indenter_omega_rad_s,
                                            self.params, lo.contact_radius_mm, lo.contact_stiffness_n_per_mm,
                                            lo.friction_coefficient, v_reg, self.f_contact, self.fdiss, self.flag,

@@ -135,20 +135,21 @@ def k_artificial_stress(sig, rho, eps, R):
 
 
 @cuda.jit
-def k_contact(x, v, acc, mass, dt, ivz, offset, angle, omega, params, contact_radius, stiffness, mu, v_reg, f_out,
-              diss_out, flag_out, torque_out):
+def k_contact(x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, omega, params, contact_radius, stiffness,
+              mu, v_reg, f_out, diss_out, flag_out, torque_out):
     i = cuda.grid(1)
     if i < x.shape[0]:
         out10 = cuda.local.array(10, float64)
-        dev.contact_body(i, x, v, acc, mass, dt, ivz, offset, angle, omega, params, contact_radius, stiffness, mu,
-                         v_reg, f_out, diss_out, flag_out, torque_out, out10)
+        dev.contact_body(i, x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, omega, params,
+                         contact_radius, stiffness, mu, v_reg, f_out, diss_out, flag_out, torque_out, out10)
 
 
 @cuda.jit
-def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres):
+def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts, f_pres):
     i = cuda.grid(1)
     if i < v.shape[0]:
-        dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivz, damping, e_parts, f_pres)
+        dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping,
+                      e_parts, f_pres)
 
 
 @cuda.jit
