@@ -238,3 +238,38 @@ def test_a_meshed_rod_indents_like_the_analytic_one(specimen, tmp_path, tip):
     assert fa.min() > 0.1 and fa.size >= 5
     assert fm.mean() == pytest.approx(fa.mean(), rel=0.02)
     np.testing.assert_allclose(fm, fa, rtol=0.10)
+
+
+def test_a_run_in_phases_pushes_holds_turns_and_pulls_out(specimen, tmp_path):
+    """push to 0.4 mm, hold, turn 30 degrees, pull out: every segment ends on its
+    target (the displacement and the angle logged at its last row), the pull-out force is
+    a pull (the bone holds the rod back: axial force < 0 while it leaves), the summary
+    and phases.png are written, and the frictionless-in-spirit torque of a turning
+    axisymmetric rod stays at the friction's scale (mu F r at most)."""
+    from bonesph.experiment.records import read_force_log
+    from bonesph.experiment.run import run_case
+
+    from bonesph.experiment.case import parse_case
+
+    data = _case("flat").model_dump(mode="python")
+    data["loading"] = {"phases": [{"kind": "push", "depth_mm": 0.4}, {"kind": "hold", "duration_s": 2e-5},
+                                  {"kind": "turn", "angle_deg": 30.0}, {"kind": "pull", "depth_mm": 0.0}]}
+    data["output"].update(checkpoint_mm=0.5)
+    case = parse_case(data, source="test")
+    out = tmp_path / "phases"
+    s = run_case(case, out, specimen=specimen, echo=lambda m: None)
+    log = read_force_log(out / "force_displacement.csv")
+    seg = log["segment"].astype(int)
+    last = {k: int(np.flatnonzero(seg == k)[-1]) for k in range(4)}
+    assert log["displacement_mm"][last[0]] == pytest.approx(0.4, abs=1e-9)
+    assert log["angle_deg"][last[2]] == pytest.approx(30.0, abs=1e-9)
+    assert log["displacement_mm"][last[3]] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(np.diff(log["path_mm"]) > 0)
+    assert s["depth_reached"] and s["peak_push_in_force_n"] > 0.2
+    assert s["peak_pullout_force_n"] is not None and s["peak_pullout_force_n"] > 0
+    assert s["peak_insertion_torque_nmm"] is not None
+    # Coulomb bound on the turning rod's torque: mu F a (a = 0.6 mm, mu = 0.15), F the
+    # largest axial force, 5 % for the rim particles' radial push
+    assert s["peak_insertion_torque_nmm"] <= 0.15 * s["peak_push_in_force_n"] * 0.6 * 1.05
+    assert [p["label"] for p in s["phases"]] == ["push-in", "hold", "turn", "pull-out"]
+    assert (out / "phases.png").is_file()
