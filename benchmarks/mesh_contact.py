@@ -25,8 +25,9 @@ def main() -> None:
     from bonesph.sph.step import make_stepper
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--size", type=float, nargs=3, default=[10.0, 10.0, 8.0])
+    ap.add_argument("--depths", type=float, nargs="+", default=[0.0, 2.0, 5.0])
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     t0 = time.perf_counter()
@@ -47,21 +48,34 @@ def main() -> None:
         for _ in range(20):
             stp.step()
         be, st = stp.backend, stp.state
-        t_contact = 0.0
         t1 = time.perf_counter()
         for _ in range(a.steps):
             stp.step()
-            c0 = time.perf_counter()
-            be.contact(st, st.dt, 1e-3)
-            t_contact += time.perf_counter() - c0
-        wall = time.perf_counter() - t1 - t_contact  # the extra contact call timed apart
-        per_step = wall / a.steps
-        rows.append((label, exp.model.n, per_step, t_contact / a.steps, t_build, st.n_contact))
-        print(f"{label}: {exp.model.n:,} particles, {1e3 * per_step:.1f} ms/step, contact stage "
-              f"{1e3 * t_contact / a.steps:.2f} ms, model built in {t_build:.1f} s, {st.n_contact} in contact")
-    (_, _, s0, c0, _, _), (_, _, s1, c1, _, _) = rows
-    print(f"step time, mesh / analytic: {s1 / s0:.3f} (+{100 * (s1 / s0 - 1):.1f} %); contact stage "
-          f"{c1 / c0:.2f}x")
+        per_step = (time.perf_counter() - t1) / a.steps
+        # the contact stage alone with the implant at each depth (its offset set, the
+        # particles where they are: the cost is which particles the SDF is evaluated for,
+        # not the forces), the best of 5 rounds of 10 calls
+        by_depth = {}
+        offset0 = st.indenter_offset_mm
+        for depth in a.depths:
+            st.indenter_offset_mm = exp.start_gap_mm + depth
+            best, n_in = float("inf"), 0
+            for _ in range(5):
+                c0 = time.perf_counter()
+                for _ in range(10):
+                    n_in = be.contact(st, st.dt, 1e-3)[1]
+                best = min(best, (time.perf_counter() - c0) / 10)
+            by_depth[depth] = (best, n_in)
+        st.indenter_offset_mm = offset0
+        rows.append((label, exp.model.n, per_step, by_depth, t_build))
+        print(f"{label}: {exp.model.n:,} particles, {1e3 * per_step:.1f} ms/step near the face, model built in "
+              f"{t_build:.1f} s; contact stage " + ", ".join(f"{1e3 * t:.2f} ms at {d:g} mm ({n:,} particles "
+                                                            f"inside)" for d, (t, n) in by_depth.items()))
+    (_, _, s0, c0, _), (_, _, s1, c1, _) = rows
+    print("depth [mm] | step (analytic) [ms] | contact analytic [ms] | contact mesh [ms] | mesh adds to a step")
+    for d in a.depths:
+        extra = c1[d][0] - c0[d][0]
+        print(f"{d:g} | {1e3 * s0:.1f} | {1e3 * c0[d][0]:.2f} | {1e3 * c1[d][0]:.2f} | {100 * extra / s0:+.1f} %")
 
 
 if __name__ == "__main__":

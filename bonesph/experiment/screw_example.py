@@ -8,6 +8,10 @@ turn), then pulled straight out (an axial pull-out test), in one run.
   0.277 mm particles (groups of 8 voxels), 4 mm deep, at twice the quasi-static speed
   fraction: a few minutes on a laptop, for trying it; its numbers are not converged.
 
+Both turn on the Gray-Monaghan-Swift artificial stress (eps 0.3): a thread wedges the
+bone apart, and without it the particles tear behind the thread (the tensile instability;
+tests/verification/test_screw_insertion.py).
+
 The run folder gets the screw's mesh (``implant.stl``) and the case (``case.toml``, which
 reads the mesh from beside it), so it can be run again with ``bonesph run``.
 """
@@ -47,8 +51,11 @@ def screw_example_case(which: str) -> dict:
                     "phases": [{"kind": "insert", "depth_mm": e["depth_mm"], "pitch_mm": SCREW["pitch_mm"]},
                                {"kind": "hold"},
                                {"kind": "pull", "depth_mm": 0.0}]},
-        "output": {"sample_mm": 0.05, "density_mm": 2.0, "snapshot_mm": 4.0, "frame_mm": 0.5,
-                   "checkpoint_mm": 2.0},
+        # the thread wedges the bone apart: without the artificial stress SPH tears behind it
+        # (tests/verification/test_screw_insertion.py: voids of 2x the screw's volume)
+        "solver": {"artificial_stress_eps": 0.3},
+        "output": {"sample_mm": 0.05, "density_mm": 4.0, "snapshot_mm": 8.0, "frame_mm": 1.0,
+                   "checkpoint_mm": 4.0},
     }
 
 

@@ -420,3 +420,54 @@ def test_spinning_punch_torque_frictionless_zero_and_coulomb_with_friction():
         assert s.indenter_torque_nmm == pytest.approx(-mu * np.sum(f_n * r), rel=0.01)
         ratio = -tau / (mu * s.indenter_force_n * a)
         assert 2.0 / 3.0 * 0.97 < ratio < math.pi / 4 * 1.1
+
+
+def test_bone_block_balances_the_implant_force_and_torque_at_its_fixed_bottom():
+    """Momentum balance of the bone block: the pair forces are applied to both particles
+    of a pair (Newton's third law), so sum_i m_i a_i = sum_i f_contact,i - c sum_i m_i v_i
+    (c the mass-proportional damping) to round-off, while the implant feels minus the
+    contact sum. Pressed quasi-statically and spun with friction, the fixed bottom takes
+    the load: the support's reaction (minus what the fixed particles' accelerations ask
+    of it) balances the implant's axial force within the block's residual inertia
+    (|sum over free particles of m a| / F, measured) and its torque about the axis within
+    the damping of the block's twist (both measured: they fade within ~300 steps, and then
+    the support's torque equals the implant's to 0.1 %, tested at 1 %). The angular
+    balance sum r x m a = sum r x f_contact + r x f_damping holds to 1e-6 (measured 1e-9
+    relative: the corrected pair forces are nearly central on this lattice)."""
+    from dataclasses import replace
+
+    from bonesph.sph.step import Stepper
+
+    a, mu = 0.6, 0.3
+    model, st = _pressed_block(a=a)
+    omega = 0.02 * model.c_max / a
+    lo = replace(model.loading, indenter_speed_mm_s=0.0, angular_speed_rad_s=omega, friction_coefficient=mu,
+                 stop_offset_mm=None)
+    m2 = replace(model, loading=lo)
+    stp = Stepper(m2, st.copy())
+    for _ in range(320):
+        s = stp.step()
+    m, c = m2.mass, m2.settings.damping_per_s
+    ma = m[:, None] * s.acc
+    f_c = s.f_contact
+    # the exact identity (round-off of sums over 4,000 particles)
+    lhs = ma.sum(axis=0)
+    rhs = f_c.sum(axis=0) - c * (m[:, None] * s.v).sum(axis=0)
+    assert np.allclose(lhs, rhs, rtol=0, atol=1e-9 * np.abs(f_c).sum())
+    np.testing.assert_allclose(s.indenter_force_vector_n, -f_c.sum(axis=0), rtol=1e-12, atol=1e-15)
+    fixed = lo.fixed
+    free = np.setdiff1d(np.arange(m2.n), fixed)
+    F = s.indenter_force_n
+    support = -ma[fixed].sum(axis=0)  # the force the support applies to hold the fixed layer still
+    residual = np.linalg.norm(ma[free].sum(axis=0))
+    assert residual < 0.02 * F  # quasi-static: the free particles carry almost no net force
+    # the support pushes up (-z) with the implant's force (+z into the block)
+    assert -support[2] == pytest.approx(F, rel=0.02)
+    r = s.x - np.array([1.5, 1.5, 0.0])
+    tz = lambda f, idx: float(np.sum(r[idx, 0] * f[idx, 1] - r[idx, 1] * f[idx, 0]))
+    every = np.arange(m2.n)
+    damp = -c * m[:, None] * s.v
+    assert tz(ma, every) == pytest.approx(tz(f_c, every) + tz(damp, every), rel=1e-6)
+    t_support = -tz(ma, fixed)
+    # the implant's torque is the bone's on it: the support holds the bone against minus that
+    assert t_support == pytest.approx(s.indenter_torque_nmm, rel=0.01)
