@@ -308,16 +308,17 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
     renumbered accordingly.
 
     Raises:
-        InputError: a particle in no material or in two; an indenter whose axis is not
-            +z (the solver drives the indenter along +z, docs/conventions.md).
+        InputError: a particle in no material or in two; an indenter whose axis is more
+            than 60 degrees from +z (the solver drives the indenter along its axis, into
+            the specimen's open face at the bottom of -z: docs/conventions.md).
     """
     from bonesph.sph.kernels import kernel_reference
 
     if loading.indenter is not None:
         axis = np.asarray(getattr(loading.indenter, "axis", (0.0, 0.0, 1.0)), dtype=np.float64)
-        if not np.allclose(axis, (0.0, 0.0, 1.0)):
-            raise InputError(f"indenter axis {axis.tolist()} is not +z",
-                             "rotate the specimen so that the indentation axis is +z (docs/conventions.md)")
+        if not axis[2] >= 0.5 - 1e-12:
+            raise InputError(f"indenter axis {axis.tolist()} is more than 60 degrees from +z",
+                             "rotate the specimen so that the indentation axis is near +z (docs/conventions.md)")
 
     x_in = np.asarray(positions, dtype=np.float64)
     n = x_in.shape[0]

@@ -4,6 +4,7 @@ pattern, the run folder, kill-and-resume."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -273,3 +274,27 @@ def test_a_run_in_phases_pushes_holds_turns_and_pulls_out(specimen, tmp_path):
     assert s["peak_insertion_torque_nmm"] <= 0.15 * s["peak_push_in_force_n"] * 0.6 * 1.05
     assert [p["label"] for p in s["phases"]] == ["push-in", "hold", "turn", "pull-out"]
     assert (out / "phases.png").is_file()
+
+
+def test_a_tilted_cone_pushed_sideways_feels_the_bone_push_back(specimen, tmp_path):
+    """Off-axis: a cone tilted 20 degrees about its tip (towards +x) goes in along its own
+    axis to 0.8 mm, then is pushed 0.15 mm towards +y (cut-out): the bone pushes back on it
+    along -y (force_y_N at the push's end < 0, and below the least it felt going in, where
+    the porous bone's sideways forces scatter about zero), and the run records the
+    tilted axis."""
+    from bonesph.experiment.case import parse_case
+    from bonesph.experiment.records import read_force_log
+    from bonesph.experiment.run import run_case
+
+    data = _case("cone").model_dump(mode="python")
+    data["indenter"].update(tilt_deg=20.0, tilt_azimuth_deg=0.0)
+    data["loading"] = {"phases": [{"kind": "push", "depth_mm": 0.8},
+                                  {"kind": "lateral", "distance_mm": 0.15, "direction_deg": 90.0}]}
+    s = run_case(parse_case(data, source="test"), tmp_path / "tilt", specimen=specimen, echo=lambda m: None)
+    assert s["derived"]["indenter_axis"] == pytest.approx([math.sin(math.radians(20)), 0.0,
+                                                           math.cos(math.radians(20))])
+    log = read_force_log(tmp_path / "tilt" / "force_displacement.csv")
+    push = log["segment"] == 1
+    fy = log["force_y_N"]
+    assert fy[push][-1] < 0 and fy[push].min() < fy[~push].min()
+    assert log["displacement_mm"][push] == pytest.approx(0.8, abs=1e-9)  # no axial motion while pushed across
