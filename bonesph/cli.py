@@ -639,6 +639,54 @@ def _report_run(summary: dict, folder: Path) -> None:
     typer.echo(f"  wrote {folder}/")
 
 
+export_app = typer.Typer(help="A case's model as an input deck of another code, for cross-checks (what carries "
+                                "over: bonesph/io/decks.py, README).")
+app.add_typer(export_app, name="export")
+
+
+def _export_experiment(case: Path):
+    from bonesph.experiment.assemble import build_experiment, build_specimen, precheck
+    from bonesph.experiment.case import load_case
+
+    c = load_case(case)
+    precheck(c)
+    with _progress("building the specimen") as cb:
+        spec = build_specimen(c, progress=cb)
+    return c, build_experiment(c, spec)
+
+
+@export_app.command("abaqus")
+def export_abaqus_cmd(
+    case: Path = typer.Argument(..., help="Case file (TOML)."),
+    out: Path = typer.Option(..., "--out", "-o", help="The ABAQUS/Explicit input deck (.inp)."),
+) -> None:
+    """ABAQUS/Explicit deck: PC3D particles, the bone's softened law as a plastic table, the rigid indenter."""
+    from bonesph.io.decks import write_abaqus
+
+    c, exp = _export_experiment(case)
+    r = write_abaqus(c, exp, out)
+    typer.echo(f"{c.name}: {r['particles']:,} PC3D particles in {len(r['sections'])} sections, total volume "
+               f"{r['total_volume_mm3']:.4g} mm^3, {r['fixed']:,} fixed; step {r['step_time_s']:.4g} s for "
+               f"{r['travel_mm']:.3g} mm; wrote {out}")
+
+
+@export_app.command("lammps")
+def export_lammps_cmd(
+    case: Path = typer.Argument(..., help="Case file (TOML)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for particles.data, in.bonesph and implant.stl."),
+) -> None:
+    """LAMMPS SMD (TLSPH) data file and input deck, the implant as a triangulated wall."""
+    from bonesph.io.decks import write_lammps
+
+    c, exp = _export_experiment(case)
+    r = write_lammps(c, exp, out)
+    typer.echo(f"{c.name}: {r['particles']:,} bone particles ({r['fixed']:,} fixed), implant "
+               f"{r['implant_triangles']:,} triangles; wrote {out}/ (run: cd {out} && lmp -in in.bonesph)")
+    if r["left_out_particles"]:
+        typer.echo(f"  note: {r['left_out_particles']:,} resin particles are left out (TLSPH bonds one material; "
+                   "see bonesph/io/decks.py)")
+
+
 @app.command("compress")
 def compress_cmd(
     case: Path = typer.Argument(..., help="Case file (TOML): its specimen, bone material (or material file), fill "
