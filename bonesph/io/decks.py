@@ -51,7 +51,6 @@ LAMMPS SMD (TLSPH)
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from pathlib import Path
 
@@ -190,7 +189,7 @@ def write_abaqus(case, exp, out: Path) -> dict:
           "*BOUNDARY, TYPE=VELOCITY, AMPLITUDE=PUSH", f"{ref}, 3, 3, {v:.9g}",
           "*CONTACT PAIR, INTERACTION=IMPLANT_BONE, MECHANICAL CONSTRAINT=PENALTY", "PARTICLES_SURF, INDENTER",
           f"*OUTPUT, HISTORY, TIME INTERVAL={max(t_end / 400, 1e-12):.6g}", "*NODE OUTPUT, NSET=INDENTER_REF",
-          "RF3, U3", f"*OUTPUT, FIELD, NUMBER INTERVAL=10", "*NODE OUTPUT", "U, V", "*ELEMENT OUTPUT",
+          "RF3, U3", "*OUTPUT, FIELD, NUMBER INTERVAL=10", "*NODE OUTPUT", "U, V", "*ELEMENT OUTPUT",
           "S, PEEQ", "*END STEP"]
     with atomic_path(out) as tmp:
         Path(tmp).write_text("\n".join(t) + "\n", encoding="utf-8")
