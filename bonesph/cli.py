@@ -78,6 +78,8 @@ WINDOW_OPTION = typer.Option(None, "--window", help="Greyscale window LO HI coun
                              "study: 75 255 on 8 bit).")
 OTSU_OPTION = typer.Option(False, "--otsu", help="Segment by Otsu's threshold.")
 THRESHOLD_OPTION = typer.Option(None, "--threshold", help="Bone = grey value >= T.")
+DENSITY_WINDOW_OPTION = typer.Option(None, "--density-window", help="The bone window LO HI in mg HA/cm^3, through the "
+                                     "density calibration of the file's header (Scanco AIM/ISQ).")
 VOXEL_OPTION = typer.Option(None, "--voxel-size", help="Isotropic voxel size [mm] (overrides the header; "
                             "required when the file has none).")
 VARIABLE_OPTION = typer.Option(None, "--variable", help="Variable name in a MATLAB .mat file.")
@@ -87,11 +89,13 @@ CROP_OPTION = typer.Option(None, "--crop", help="Volume of interest X0 Y0 Z0 X1 
 @specimen_app.command("from-scan")
 def specimen_from_scan_cmd(
     volume: Path = typer.Argument(..., help="Scan: .nrrd/.nhdr, .nii(.gz), .mhd/.mha, DICOM folder, "
-                                  "TIFF (multipage or slice folder), SkyScan folder with *_rec.log, .mat, .npy."),
+                                  "TIFF (multipage or slice folder), SkyScan folder with *_rec.log, .mat, .npy, "
+                                  "Scanco .aim/.isq."),
     out: Path = typer.Option(..., "--out", "-o", help="Specimen file to write (.h5)."),
     window: Optional[tuple[float, float]] = WINDOW_OPTION,
     otsu: bool = OTSU_OPTION,
     threshold: Optional[float] = THRESHOLD_OPTION,
+    density_window: Optional[tuple[float, float]] = DENSITY_WINDOW_OPTION,
     pool: int = typer.Option(PoolingOptions().group, "--pool", help="Pooling group edge n [voxels]; particle "
                              "spacing = n x voxel size."),
     fill_fraction: float = typer.Option(PoolingOptions().fill_fraction, "--fill-fraction", help="A group becomes a "
@@ -112,10 +116,12 @@ def specimen_from_scan_cmd(
     from bonesph.specimen.build import PoolingOptions, specimen_from_scan
 
     _check_out_suffix(out)
-    _check_segmentation_options(window, otsu, threshold)
+    _check_segmentation_options(window or density_window, otsu, threshold)
+    if window is not None and density_window is not None:
+        raise InputError("--window and --density-window both given", "give one of them")
     with _progress("pooling voxels") as update:
         spec, morph = specimen_from_scan(
-            volume, window=window, otsu=otsu, threshold=threshold,
+            volume, window=window, otsu=otsu, threshold=threshold, density_window=density_window,
             options=PoolingOptions(group=pool, fill_fraction=fill_fraction, resin_mm=resin_mm,
                                    resin_bottom=resin_bottom),
             voxel_size_mm=voxel_size, variable=variable, crop_box=crop_box, with_morphometry=morphometry,

@@ -91,6 +91,7 @@ def specimen_from_volume(volume: Volume, seg: Segmentation, options: PoolingOpti
 
 
 def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None = None, otsu: bool = False,
+                       density_window: tuple[float, float] | None = None,
                        threshold: float | None = None,
                        options: PoolingOptions = PoolingOptions(), voxel_size_mm=None,
                        variable: str | None = None, crop_box=None, with_morphometry: bool | None = None,
@@ -103,6 +104,8 @@ def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None =
     Args:
         path: volume file or slice folder (any format of :func:`bonesph.io.readers.read_volume`).
         window: (lo, hi) greyscale bone window, inclusive.
+        density_window: the window in mg HA/cm^3 instead (a scan whose header carries a
+            density calibration: Scanco AIM/ISQ).
         otsu: segment by Otsu's threshold instead.
         threshold: bone = grey value >= threshold instead.
         options: pooling and jacket settings.
@@ -121,6 +124,12 @@ def specimen_from_scan(path: str | Path, *, window: tuple[float, float] | None =
     from bonesph.io.readers import read_volume
 
     volume = crop(read_volume(path, voxel_size_mm=voxel_size_mm, variable=variable), crop_box)
+    if density_window is not None:  # mg HA/cm^3 -> the file's values, through its calibration
+        from bonesph.specimen.segmentation import native_window
+
+        if window is not None:
+            raise InputError("both a window and a density window were given", "give one of them")
+        window = native_window(volume, *density_window)
     seg = resolve_segmentation(volume, window=window, otsu=otsu, threshold=threshold)
     morph = None
     if with_morphometry is None:

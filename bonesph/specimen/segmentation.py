@@ -14,7 +14,7 @@ import numpy as np
 from bonesph.errors import InputError
 from bonesph.io.volume import Volume
 
-__all__ = ["Segmentation", "otsu_threshold", "window_mask", "resolve_segmentation", "segment", "crop"]
+__all__ = ["Segmentation", "otsu_threshold", "window_mask", "resolve_segmentation", "segment", "crop", "native_window"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -81,6 +81,23 @@ def check_one_segmentation(window, otsu: bool, threshold) -> None:
              if v is not None]
     if len(given) > 1:
         raise InputError(f"{' and '.join(given)} were both given", "choose one way to segment")
+
+
+def native_window(volume: Volume, lo_mg_ha: float, hi_mg_ha: float) -> tuple[float, float]:
+    """A window given in mg HA/cm^3 as the scan's native values, through the density
+    calibration its header carries (Scanco AIM/ISQ: native = (density - intercept) / slope).
+
+    Raises:
+        InputError: the volume has no density calibration.
+    """
+    cal = volume.metadata.get("density_calibration")
+    if not cal:
+        raise InputError(f"{volume.source}: the file carries no density calibration, so a window in mg HA/cm^3 "
+                         "cannot be turned into its values",
+                         "give the window in the file's own values (--window LO HI)")
+    m, b = float(cal["slope"]), float(cal["intercept"])
+    lo, hi = sorted(((float(lo_mg_ha) - b) / m, (float(hi_mg_ha) - b) / m))
+    return lo, hi
 
 
 def resolve_segmentation(volume: Volume, *, window: tuple[float, float] | None = None,

@@ -19,7 +19,8 @@ with the same data, voxel size and origin.
 This module picks the reader; each format family has its own module:
 ``nrrd_nifti_metaimage`` (NRRD, NIfTI, MetaImage, and :func:`write_nrrd`), ``dicom``,
 ``tiff_stack`` (multipage TIFF and TIFF slice folders), ``skyscan``, ``matlab``
-(``.mat``) and ``numpy_file`` (``.npy``); ``common`` holds what they share.
+(``.mat``), ``numpy_file`` (``.npy``) and ``scanco`` (AIM, ISQ; optional aimio-py);
+``common`` holds what they share.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from bonesph.io.readers.dicom import _read_dicom
 from bonesph.io.readers.matlab import _read_mat
 from bonesph.io.readers.nrrd_nifti_metaimage import _read_sitk_file, write_nrrd
 from bonesph.io.readers.numpy_file import _read_npy
+from bonesph.io.readers.scanco import _read_scanco, scanco_kind
 from bonesph.io.readers.skyscan import _SKYSCAN_SLICE, _read_skyscan
 from bonesph.io.readers.tiff_stack import _TIFF_EXT, _read_tiff_file, _read_tiff_folder
 from bonesph.io.volume import Volume
@@ -48,7 +50,8 @@ SUPPORTED_FORMATS = """\
   TIFF       a multipage .tif/.tiff file, or a folder of single-page .tif slices
   SkyScan    a Bruker SkyScan reconstruction folder (*_rec.log and *_recNNNN.bmp/png/jpg/tif)
   MATLAB     .mat (v5 or v7.3) holding a 3-D array; pick it with --variable NAME
-  NumPy      .npy holding a 3-D array (needs --voxel-size)"""
+  NumPy      .npy holding a 3-D array (needs --voxel-size)
+  Scanco     .aim, .isq (also with a ;N version suffix); needs pip install 'bonesph[scanco]'"""
 
 _SITK_EXT = {".nrrd": "nrrd", ".nhdr": "nrrd", ".nii": "nifti", ".nii.gz": "nifti",
              ".mhd": "metaimage", ".mha": "metaimage"}
@@ -109,6 +112,8 @@ def read_volume(
         return _read_folder(p, user, series_id)
 
     name = p.name.lower()
+    if scanco_kind(p):
+        return _read_scanco(p, user)
     ext = ".nii.gz" if name.endswith(".nii.gz") else p.suffix.lower()
     if ext in _SITK_EXT:
         return _read_sitk_file(p, _SITK_EXT[ext], user)
