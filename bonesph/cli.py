@@ -345,10 +345,15 @@ def _check_segmentation_options(window, otsu: bool, threshold) -> None:
     check_one_segmentation(window, otsu, threshold)
 
 
-def _segmentation_from_options(vol, window, otsu: bool, threshold):
-    """The Segmentation that --window LO HI / --otsu / --threshold T ask for (T: bone = value >= T)."""
-    from bonesph.specimen.segmentation import resolve_segmentation
+def _segmentation_from_options(vol, window, otsu: bool, threshold, density_window=None):
+    """The Segmentation that --window LO HI / --density-window LO HI [mg HA/cm^3] / --otsu /
+    --threshold T ask for (T: bone = value >= T)."""
+    from bonesph.specimen.segmentation import native_window, resolve_segmentation
 
+    if density_window is not None:
+        if window is not None:
+            raise InputError("--window and --density-window both given", "give one of them")
+        window = native_window(vol, *density_window)
     return resolve_segmentation(vol, window=window, otsu=otsu, threshold=threshold)
 
 
@@ -429,6 +434,7 @@ def morphometry_cmd(
     window: Optional[tuple[float, float]] = WINDOW_OPTION,
     otsu: bool = OTSU_OPTION,
     threshold: Optional[float] = THRESHOLD_OPTION,
+    density_window: Optional[tuple[float, float]] = DENSITY_WINDOW_OPTION,
     architecture: bool = typer.Option(True, "--architecture/--no-architecture", help="Also measure the fabric "
                                       "(DA), Conn.D and SMI."),
     voxel_size: Optional[float] = VOXEL_OPTION,
@@ -441,9 +447,9 @@ def morphometry_cmd(
     from bonesph.morphometry.metrics import measure
     from bonesph.specimen.segmentation import crop, segment
 
-    _check_segmentation_options(window, otsu, threshold)
+    _check_segmentation_options(window or density_window, otsu, threshold)
     vol = crop(read_volume(volume, voxel_size_mm=voxel_size, variable=variable), crop_box)
-    seg = _segmentation_from_options(vol, window, otsu, threshold)
+    seg = _segmentation_from_options(vol, window, otsu, threshold, density_window)
     m = measure(segment(vol, seg).data, vol.spacing_mm, source=vol.source, architecture=architecture)
     if as_json:
         _print_json(m.as_dict())
@@ -470,6 +476,7 @@ def stiffness_cmd(
     window: Optional[tuple[float, float]] = WINDOW_OPTION,
     otsu: bool = OTSU_OPTION,
     threshold: Optional[float] = THRESHOLD_OPTION,
+    density_window: Optional[tuple[float, float]] = DENSITY_WINDOW_OPTION,
     pool: int = typer.Option(STIFFNESS_DEFAULTS.pool, "--pool", help="Pooling group edge n [voxels]; particle "
                              "spacing = n x voxel."),
     pooling: str = typer.Option(STIFFNESS_DEFAULTS.pooling, "--pooling", help="partial: groups with bone fraction "
@@ -505,11 +512,11 @@ def stiffness_cmd(
     from bonesph.io.readers import read_volume
     from bonesph.specimen.segmentation import crop
 
-    _check_segmentation_options(window, otsu, threshold)
+    _check_segmentation_options(window or density_window, otsu, threshold)
     if out is not None and out.exists() and (out / "stiffness.json").exists():
         raise InputError(f"{out} already holds stiffness.json", "choose another --out folder or remove it")
     vol = crop(read_volume(volume, voxel_size_mm=voxel_size, variable=variable), crop_box)
-    seg = _segmentation_from_options(vol, window, otsu, threshold)
+    seg = _segmentation_from_options(vol, window, otsu, threshold, density_window)
     with _progress("apparent stiffness") as update:
         res, prov = stiffness_of_volume(vol, seg, pool=pool, pooling=pooling, fill_fraction=fill_fraction, bc=bc,
                                         nu=nu, kernel_correction=correction, min_singular=min_singular,
