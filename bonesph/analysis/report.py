@@ -63,14 +63,16 @@ def curve_band(curves: list[tuple[np.ndarray, np.ndarray]], step_mm: float = BAN
 
 
 def write_report(folder: Path, res: dict, measured: ForceTable, predicted: ForceTable,
-                 curves: dict | None = None) -> Path:
+                 curves: dict | None = None, maps: dict | None = None) -> Path:
     """scatter.png, bland_altman.png, curves.png, stats.json and report.html in ``folder``.
 
     Args:
         curves: {specimen: [(displacement_mm, force_N), ...]}: each case's whole
             re-zeroed curve (a study's seeds); curves.png then draws them, their band
             (5th-95th percentile) and median, with the measured points. Without it,
-            curves.png joins the 1-mm points."""
+            curves.png joins the 1-mm points.
+        maps: {specimen: {"case": name, "maps": [(depth_mm, png path)]}} (a study's
+            compaction maps at every 2 mm): shown side by side per specimen."""
     from bonesph.io.jsonio import write_json
 
     folder = Path(folder)
@@ -148,9 +150,24 @@ def write_report(folder: Path, res: dict, measured: ForceTable, predicted: Force
                    for n, c in (("scatter.png", "measured vs predicted, identity line"),
                                 ("bland_altman.png", "Bland-Altman: difference vs mean, bias and 95 % limits"),
                                 ("curves.png", "force-displacement per specimen")))
+    def png(path: Path) -> str:
+        return base64.b64encode(Path(path).read_bytes()).decode()
+
+    rows_maps = []
+    for s in sorted(maps or {}):
+        entry = maps[s]
+        cells = "".join(f'<figure class="map"><img src="data:image/png;base64,{png(f)}" alt="depth {d:g} mm">'
+                        f"<figcaption>{d:.2f} mm past contact</figcaption></figure>" for d, f in entry["maps"])
+        if cells:
+            rows_maps.append(f"<h3>specimen {s} <small>({html.escape(entry['case'])})</small></h3>"
+                             f'<div class="maps">{cells}</div>')
+    maps_html = ("<h2>Compaction: density change on the coronal slice through the implant axis, every 2 mm</h2>"
+                 + "".join(rows_maps)) if rows_maps else ""
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>bonesph agreement report</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #bbb;padding:.25em .6em}}img{{max-width:100%}}</style></head><body>
+<style>body{{font-family:sans-serif;max-width:72em;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:.25em .6em}}img{{max-width:100%}}
+.maps{{display:flex;flex-wrap:wrap;gap:.3em}}figure.map{{margin:0;flex:0 0 32%}}
+figure.map figcaption{{text-align:center;font-size:.85em}}</style></head><body>
 <h1>Agreement of predicted with measured forces</h1>
 <p>measured: {html.escape(measured.source)}<br>predicted: {html.escape(predicted.source)}<br>
 Differences are predicted - measured. Statistics: Lin 1989/2000 (CCC, z-transform CI), Steichen &amp; Cox 2002
@@ -158,7 +175,8 @@ Differences are predicted - measured. Statistics: Lin 1989/2000 (CCC, z-transfor
 <table>{table}</table>
 <h2>Spearman's rho of the pooled forces against BV/TV, per displacement</h2>
 <table><tr><th>displacement [mm]</th><th>n</th><th>rho</th><th>p (two-tailed)</th></tr>{sp}</table>
-{imgs}</body></html>"""
+{imgs}
+{maps_html}</body></html>"""
     with atomic_path(folder / "report.html") as tmp:
         tmp.write_text(page, encoding="utf-8")
     return folder / "report.html"

@@ -446,6 +446,34 @@ def case_curves(cases, summaries, cases_dir: Path) -> dict[int, list[tuple[np.nd
     return out
 
 
+def case_maps(cases, summaries, cases_dir: Path, every_mm: float = 2.0) -> dict[int, dict]:
+    """{specimen: {"case": name, "maps": [(depth_mm, png)]}}: the compaction maps of each
+    specimen's first complete case nearest every ``every_mm`` of depth (the study compared
+    them at 2 mm intervals), for the report."""
+    import re
+
+    out: dict = {}
+    pat = re.compile(r"compaction_(\d+\.\d+)mm\.png$")
+    for name, row, _ in cases:
+        if row is None or row in out or name not in summaries:
+            continue
+        found = []
+        for f in sorted((cases_dir / name / "compaction").glob("compaction_*mm.png")):
+            m = pat.search(f.name)
+            if m:
+                found.append((float(m.group(1)), f))
+        if not found:
+            continue
+        depths = np.array([d for d, _ in found])
+        picked = []
+        for target in np.arange(every_mm, depths.max() + 0.5 * every_mm, every_mm):
+            k = int(np.argmin(np.abs(depths - target)))
+            if abs(depths[k] - target) <= 0.5 * every_mm and found[k] not in picked:
+                picked.append(found[k])
+        out[row] = {"case": name, "maps": picked}
+    return out
+
+
 def write_case_forces(path: Path, rows, comment: str) -> None:
     """case_forces.csv: every case's forces (case, specimen, tip, displacement_mm, force_N)."""
     from bonesph.analysis.agreement import write_commented_csv
@@ -496,7 +524,8 @@ def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, devi
         p = read_forces(out / "predicted_forces.csv")
         try:
             stats = agreement(m, p, bv_tv=bv_tv_from_specimens_csv(settings["specimens_csv"]))
-            write_report(out / "report", stats, m, p, curves=case_curves(cases, summaries, out / "cases"))
+            write_report(out / "report", stats, m, p, curves=case_curves(cases, summaries, out / "cases"),
+                         maps=case_maps(cases, summaries, out / "cases"))
             result["statistics"] = {k: v for k, v in stats.items() if k != "pairs"}
         except InputError as exc:
             result["statistics"] = {"error": str(exc)}

@@ -90,6 +90,11 @@ def test_study_runs_skips_done_cases_and_writes_predicted_forces(shared_data, tm
                               "seeds"]
     assert all(b["seeds"] == "1" and b["force_p05_N"] == b["force_p95_N"] == b["force_median_N"] for b in bands)
     assert len(list((out / "specimens").glob("*.h5"))) == 2
+    # the report: one self-contained page (images inlined) with each specimen's compaction
+    # map nearest every 2 mm (these runs reach 2.2-3.1 mm past contact, maps every 1.1 mm)
+    page = (out / "report" / "report.html").read_text()
+    assert 2 <= page.count('class="map"') <= 4 and "specimen 1 " in page and "specimen 4 " in page
+    assert "src=\"data:image/png;base64," in page and "<img src=\"scatter" not in page
     # a re-run finds both cases complete and keeps them
     stamp = (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns
     run_study(_study(shared_data), out, client=client, echo=lambda s: None)
