@@ -274,6 +274,19 @@ def test_a_run_in_phases_pushes_holds_turns_and_pulls_out(specimen, tmp_path):
     assert s["peak_insertion_torque_nmm"] <= 0.15 * s["peak_push_in_force_n"] * 0.6 * 1.05
     assert [p["label"] for p in s["phases"]] == ["push-in", "hold", "turn", "pull-out"]
     assert (out / "phases.png").is_file()
+    # killed during the turn or the pull and resumed: the same curve as the uninterrupted
+    # run (the segment, its start and the path are in the checkpoint; float64 round-off)
+    from bonesph.experiment.run import RunInterrupted
+
+    cut = tmp_path / "phases-cut"
+    with pytest.raises(RunInterrupted):
+        run_case(case, cut, specimen=specimen, echo=lambda m: None, max_steps=int(0.7 * s["steps"]))
+    run_case(case, cut, resume=True, echo=lambda m: None)
+    again = read_force_log(cut / "force_displacement.csv")
+    assert again["step"].size == log["step"].size
+    np.testing.assert_allclose(again["force_N"], log["force_N"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(again["segment"], log["segment"])
+    np.testing.assert_allclose(again["angle_deg"], log["angle_deg"], rtol=1e-12, atol=1e-12)
 
 
 def test_a_tilted_cone_pushed_sideways_feels_the_bone_push_back(specimen, tmp_path):
