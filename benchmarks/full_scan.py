@@ -66,6 +66,9 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--block", type=int, default=166)
     ap.add_argument("--work", type=Path, default=Path("/tmp/full_scan"))
+    ap.add_argument("--only", choices=("from-scan", "morphometry"), default=None,
+                    help="run one command (morphometry of the full shape needs ~30 GB today: do not run it on a "
+                         "24 GB machine)")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     vol = a.work / f"scan_{a.scale:g}.tif"
@@ -84,6 +87,8 @@ def main() -> None:
          [*exe, "morphometry", str(vol), "--window", "75", "255", "--voxel-size", str(VOXEL_MM),
           "--no-architecture"]),
     ):
+        if a.only and not label.startswith("specimen " + a.only if a.only == "from-scan" else a.only):
+            continue
         wall, rss, tail = _timed(cmd)
         rows.append((label, wall, rss))
         print(f"{label}: {wall / 60:.1f} min, peak {rss:.2f} GB; {tail}")
