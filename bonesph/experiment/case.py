@@ -623,7 +623,8 @@ def _example_keys(section: type[_Section]) -> str:
 def example_case(tip: str) -> str:
     """A commented example case for a 'flat' or 'cone' tip (the study's settings)."""
     if tip not in ("flat", "cone"):
-        raise InputError(f"--example {tip!r} is unknown", "choose --example flat or --example cone")
+        raise InputError(f"--example {tip!r} is unknown", "choose --example flat or cone (print a case), or screw "
+                         "or screw-quick (write and run the screw example)")
     title = ("the study's flat-ended 5 mm rod, 10 mm into specimen 1" if tip == "flat"
              else "the study's 55-degree conical 5 mm rod, 10 mm into specimen 4")
     text = _EXAMPLE.format(title=title, name=f"study-{tip}", tip=tip, solver=_example_keys(SolverSection))

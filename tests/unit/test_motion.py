@@ -168,3 +168,23 @@ def test_tilted_and_shifted_indenter_compiled_loop_equals_numpy():
     assert res.n_contact > 50 and flag.sum() == res.n_contact
     np.testing.assert_allclose(f, res.forces, rtol=0, atol=1e-9)
     assert torque.sum() == pytest.approx(res.torque_nmm, rel=1e-9)
+
+
+def test_screw_examples_write_a_mesh_and_a_case_that_loads_back(tmp_path):
+    """`--example screw|screw-quick` write implant.stl and example_case.toml beside it; the
+    case reads back (the mesh found beside the case), inserts at the screw's pitch, holds
+    and pulls out, with the artificial stress on; an unknown example is refused."""
+    from bonesph.experiment.case import load_case
+    from bonesph.experiment.screw_example import SCREW, write_screw_example
+    from bonesph.sph.mesh_sdf import load_mesh
+
+    for which in ("screw-quick", "screw"):
+        path = write_screw_example(which, tmp_path / which)
+        case = load_case(path)
+        assert [p.kind for p in case.loading.phases] == ["insert", "hold", "pull"]
+        assert case.loading.phases[0].pitch_mm == SCREW["pitch_mm"]
+        assert case.solver.artificial_stress_eps == pytest.approx(0.3)
+        assert load_case(path).indenter.mesh == str((tmp_path / which / "implant.stl").resolve())
+        assert load_mesh(tmp_path / which / "implant.stl").is_watertight
+    with pytest.raises(InputError, match="unknown"):
+        write_screw_example("screw-huge", tmp_path / "x")
