@@ -105,8 +105,13 @@ def measure_architecture(mask: np.ndarray, spacing_mm: tuple[float, float, float
     }
 
 
+#: above this many voxels Tb.Th and Tb.Sp are computed slab by slab (the same numbers,
+#: a bounded memory: thickness.mean_local_thickness)
+SLAB_VOXELS = 50_000_000
+
+
 def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source: str = "",
-            architecture: bool = False) -> Morphometry:
+            architecture: bool = False, progress=None) -> Morphometry:
     """Measure BV/TV, Tb.Th, Tb.Sp and Tb.N of a binary bone volume, and on request DA, the
     fabric, Conn.D and SMI.
 
@@ -115,6 +120,8 @@ def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source:
         spacing_mm: voxel size along (z, y, x) [mm].
         source: name used in error messages.
         architecture: also measure the fabric, Conn.D and SMI (:func:`measure_architecture`).
+        progress: called as progress(done, total) through the two thickness measurements
+            (of volumes above SLAB_VOXELS, computed slab by slab).
 
     Returns:
         The :class:`Morphometry` of the whole array.
@@ -134,11 +141,23 @@ def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source:
     if n_bone == n:
         raise InputError(f"{where}the segmentation is all bone: no marrow space to measure",
                          "raise the lower end of the greyscale window or use --otsu")
-    th = local_thickness(mask, spacing_mm)
-    tb_th = float(th[mask].mean(dtype=np.float64))
-    del th
-    sp = local_thickness(~mask, spacing_mm)
-    tb_sp = float(sp[~mask].mean(dtype=np.float64))
+    if n > SLAB_VOXELS:
+        from bonesph.morphometry.thickness import mean_local_thickness
+
+        ny, nx = mask.shape[1:]
+        slab = max(16, 20_000_000 // max(ny * nx, 1))  # ~20 M voxels a slab
+
+        def half(k):
+            return None if progress is None else (lambda d, t: progress(k * t + d, 2 * t))
+
+        tb_th = mean_local_thickness(mask, spacing_mm, slab=slab, progress=half(0))
+        tb_sp = mean_local_thickness(mask, spacing_mm, invert=True, slab=slab, progress=half(1))
+    else:
+        th = local_thickness(mask, spacing_mm)
+        tb_th = float(th[mask].mean(dtype=np.float64))
+        del th
+        sp = local_thickness(~mask, spacing_mm)
+        tb_sp = float(sp[~mask].mean(dtype=np.float64))
     bv_tv = n_bone / n
     extra = measure_architecture(mask, spacing_mm) if architecture else {}
     return Morphometry(bv_tv=bv_tv, tb_th_mm=tb_th, tb_sp_mm=tb_sp, tb_n_per_mm=bv_tv / tb_th,
