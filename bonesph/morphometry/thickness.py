@@ -32,7 +32,7 @@ for volumes too large to hold the distance map and the thickness map whole (the 
 664 x 664 x 1264 scans): each slab's distance transform is computed on the slab grown by
 a margin, and is exact where every distance is no larger than the distance to the cut
 (the structure is taken to continue past a cut, so a cut can only lengthen a distance;
-the margin doubles until the check passes); the ridge of each slab is kept (cut rows
+the margin grows to the largest distance read until the check passes); the ridge of each slab is kept (cut rows
 may add redundant spheres, which paint nothing new), then each slab is painted from the
 ridge spheres that reach it. The same number as ``local_thickness(mask)[mask].mean()``
 up to the order of summation.
@@ -127,7 +127,7 @@ def mean_local_thickness(mask: np.ndarray, spacing_mm: tuple[float, float, float
         spacing_mm: voxel size along (z, y, x) [mm].
         invert: measure the complement of ``mask``.
         slab: rows along z per slab.
-        margin: first margin [rows] of each slab's distance transform (doubled as needed).
+        margin: first margin [rows] of each slab's distance transform (grown as needed).
         progress: called as progress(done, total) over the 2 x slabs of the two passes.
 
     Returns:
@@ -160,7 +160,8 @@ def mean_local_thickness(mask: np.ndarray, spacing_mm: tuple[float, float, float
                 ok &= bool(np.all(row_max <= (b - rows) * sz))
             if ok:
                 break
-            m *= 2
+            # grow the margin to the largest distance the slab reads (then check again)
+            m = max(m + 1, int(np.ceil(float(row_max.max()) / sz)) + 2)
         count += int(np.count_nonzero(region[z0 - a:z1 - a]))
         keep = ridge_flags(dist, sz, sy, sx)[z0 - a:z1 - a]
         idx = np.argwhere(keep).astype(np.int32)

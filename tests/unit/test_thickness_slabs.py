@@ -19,10 +19,10 @@ def block():
 @pytest.mark.parametrize("invert", [False, True])
 @pytest.mark.parametrize("slab,margin", [(7, 2), (16, 4), (1000, 16)])
 def test_slabs_give_the_whole_volume_mean(block, invert, slab, margin):
-    """Any slab size and first margin (the margin doubles until every distance the slab
+    """Any slab size and first margin (the margin grows until every distance the slab
     reads is exact): the mean equals the whole map's to float64 summation order (1e-12);
     the marrow (invert) needs margins past Tb.Sp / 2 = 10 voxels, so (7, 2) exercises the
-    doubling."""
+    growth."""
     from bonesph.morphometry.thickness import local_thickness, mean_local_thickness
 
     mask, sp = block
