@@ -132,12 +132,18 @@ def plan_motion(phases, *, gap_mm: float, v_ref: float, ramp_s: float, rim_mm: f
             segs.append(Segment(axial_mm_s=sign * va, omega_rad_s=omega, ramp_s=ramp_s, end="offset",
                                 target=p.depth_mm + gap_mm, phase=i, label="insert" if inward else "back-out"))
             travel = abs(p.depth_mm - depth) if depth is not None else max_depth_mm
-            angle += omega / va * travel * sign if va > 0 else 0.0
+            # the rotation over the travel: omega x (travel / va); None when the travel is not
+            # known before the run (after force-limited cycles)
+            angle = angle + omega * travel / va if depth is not None and angle is not None else None
             path += travel * math.sqrt(1.0 + (2.0 * math.pi * rim_mm / p.pitch_mm) ** 2)
             depth = p.depth_mm
         elif p.kind == "turn":
             omega = math.radians(p.angular_speed_deg_s) if p.angular_speed_deg_s else v / max(rim_mm, 1e-9)
             a = math.radians(p.angle_deg)
+            if angle is None:  # its target is absolute: the angle before it must be known
+                raise InputError(f"{where(i, p)}: the implant's angle before this turn is not known before the "
+                                 "run (an insertion after force-limited cycles)",
+                                 "put the turn before the cycles, or cycle between depths")
             angle += a
             segs.append(Segment(omega_rad_s=math.copysign(omega, a), ramp_s=ramp_s, end="angle", target=angle,
                                 phase=i, label="turn"))

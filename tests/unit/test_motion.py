@@ -102,6 +102,14 @@ def test_phases_are_checked_in_order_before_the_run():
     assert ins.axial_mm_s * math.hypot(1.0, 2 * math.pi * 3.25 / 2.0) == pytest.approx(1.0, rel=1e-12)
     assert ins.omega_rad_s / ins.axial_mm_s == pytest.approx(2 * math.pi / 2.0, rel=1e-12)
     assert ok.segments[1].target == 0.5  # the hold's default
+    # a back-out turns the screw back: insert 4 mm, back out to 1 mm, then turn 30 degrees
+    back = plan({"kind": "insert", "depth_mm": 4.0, "pitch_mm": 2.0}, {"kind": "insert", "depth_mm": 1.0,
+                                                                      "pitch_mm": 2.0},
+                {"kind": "turn", "angle_deg": 30.0})
+    assert back.segments[2].target == pytest.approx(2 * math.pi * (4.1 - 3.0) / 2.0 + math.radians(30), rel=1e-12)
+    with pytest.raises(InputError, match="not known before the run"):
+        plan({"kind": "cycles", "count": 1, "force_min_n": 1.0, "force_max_n": 5.0},
+             {"kind": "insert", "depth_mm": 4.0, "pitch_mm": 2.0}, {"kind": "turn", "angle_deg": 30.0})
     left = plan({"kind": "insert", "depth_mm": 4.0, "pitch_mm": 2.0, "hand": "left"})
     assert left.segments[0].omega_rad_s < 0
     with pytest.raises(InputError, match="not deeper"):
