@@ -11,7 +11,8 @@ of the voxels) to see the scaling first.
     python benchmarks/full_scan.py [--scale 1.0] [--block 166] [--work /tmp/full_scan]
 
 Each command runs as its own process under /usr/bin/time -v (peak resident memory).
-Run it on a quiet machine.
+Run it on a quiet machine. Measured (benchmarks/results/full_scan.md): the full shape,
+from-scan 0.1 min / 0.59 GB, morphometry with the architecture 8.8 min / 5.94 GB.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def _volume(path: Path, scale: float, block: int) -> tuple[int, int, int]:
     from bonesph.specimen.synthetic import BoneTargets, generate, targets_from_specimens_csv
 
     shape = tuple(max(int(round(s * scale)), 2 * block) for s in SHAPE)
+    if path.exists():  # made by an earlier run with the same --scale and --block
+        return shape  # type: ignore[return-value]
     t = targets_from_specimens_csv(SHARED_SPECIMENS_CSV, 1)
     res = generate(BoneTargets(bv_tv=t.bv_tv, tb_th_mm=t.tb_th_mm, tb_sp_mm=t.tb_sp_mm),
                    size_mm=(block * VOXEL_MM, block * VOXEL_MM, 2 * block * VOXEL_MM), voxel_size_mm=VOXEL_MM,
@@ -54,6 +57,8 @@ def _timed(cmd: list[str]) -> tuple[float, float, str]:
     t0 = time.perf_counter()
     r = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    if r.stdout.strip().startswith("{"):
+        print(r.stdout.strip())
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", r.stderr)
     rss_gb = int(m.group(1)) / 1024**2 if m else float("nan")
     if r.returncode != 0:
@@ -67,11 +72,10 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=166)
     ap.add_argument("--work", type=Path, default=Path("/tmp/full_scan"))
     ap.add_argument("--only", choices=("from-scan", "morphometry"), default=None,
-                    help="run one command (morphometry of the full shape needs ~30 GB today: do not run it on a "
-                         "24 GB machine)")
+                    help="run one command")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
-    vol = a.work / f"scan_{a.scale:g}.tif"
+    vol = a.work / f"scan_{a.scale:g}_{a.block}.tif"
     t0 = time.perf_counter()
     shape = _volume(vol, a.scale, a.block)
     n = int(np.prod(shape))
@@ -83,9 +87,8 @@ def main() -> None:
         ("specimen from-scan (pool 8, no morphometry)",
          [*exe, "specimen", "from-scan", str(vol), "--window", "75", "255", "--voxel-size", str(VOXEL_MM),
           "--no-morphometry", "--out", str(a.work / "specimen.h5")]),
-        ("morphometry (BV/TV, Tb.Th, Tb.Sp, Tb.N)",
-         [*exe, "morphometry", str(vol), "--window", "75", "255", "--voxel-size", str(VOXEL_MM),
-          "--no-architecture"]),
+        ("morphometry (BV/TV, Tb.Th, Tb.Sp, Tb.N, DA, fabric, Conn.D, SMI: the default)",
+         [*exe, "morphometry", str(vol), "--window", "75", "255", "--voxel-size", str(VOXEL_MM), "--json"]),
     ):
         if a.only and not label.startswith("specimen " + a.only if a.only == "from-scan" else a.only):
             continue

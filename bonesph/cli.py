@@ -450,7 +450,8 @@ def morphometry_cmd(
     _check_segmentation_options(window or density_window, otsu, threshold)
     vol = crop(read_volume(volume, voxel_size_mm=voxel_size, variable=variable), crop_box)
     seg = _segmentation_from_options(vol, window, otsu, threshold, density_window)
-    with _progress("local thickness (Tb.Th, Tb.Sp)") as update:
+    label = "morphometry (Tb.Th, Tb.Sp, fabric, Conn.D, SMI)" if architecture else "morphometry (Tb.Th, Tb.Sp)"
+    with _progress(label) as update:
         m = measure(segment(vol, seg).data, vol.spacing_mm, source=vol.source, architecture=architecture,
                     progress=update)
     if as_json:

@@ -1,6 +1,9 @@
 """Compiled kernels of :mod:`bonesph.morphometry` (imported lazily).
 
-- :func:`ridge_flags`, :func:`paint_spheres`: local thickness (``thickness.py``).
+- :func:`ridge_flags`, :func:`paint_spheres`: local thickness (``thickness.py``), any voxel
+  shape; :func:`ridge_flags_lattice`, :func:`paint_lattice`: the same on cubic voxels in
+  integer lattice arithmetic, with the discrete containment test that removes most spheres;
+  :func:`edt_squared`, their distance transform (scipy.ndimage's is the reference).
 - :func:`mil_intercepts`: intercepts along parallel test lines (``fabric.py``).
 - :func:`isosurface_sums`: volume, area and area derivative of an iso-surface (``smi.py``).
 
@@ -12,19 +15,22 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["ridge_flags", "paint_spheres", "trilinear", "line_samples", "mil_intercepts", "isosurface_sums",
+__all__ = ["ridge_flags", "paint_spheres", "ridge_flags_lattice", "paint_lattice", "isqrt", "edt_squared",
+           "EDT_INF", "trilinear", "line_samples", "mil_intercepts", "isosurface_sums",
            "CUBE_TETS", "LINE_COLUMNS"]
 
 
 @nb.njit(parallel=True, cache=True)
-def ridge_flags(dist, sz, sy, sx):
-    """True where the sphere of radius dist[p] is not inside a 26-neighbour's sphere.
+def ridge_flags(dist, sz, sy, sx, k0, k1):
+    """True where the sphere of radius dist[p] is not inside a 26-neighbour's sphere, for
+    the rows k0 <= k < k1 (shape (k1 - k0, ny, nx); the neighbours read from all of dist).
 
     Sphere p lies inside sphere q when dist[q] >= dist[p] + |p - q|.
     """
     nz, ny, nx = dist.shape
-    keep = np.zeros(dist.shape, dtype=np.bool_)
-    for k in nb.prange(nz):
+    keep = np.zeros((k1 - k0, ny, nx), dtype=np.bool_)
+    for kr in nb.prange(k1 - k0):
+        k = k0 + kr
         for j in range(ny):
             for i in range(nx):
                 r = dist[k, j, i]
@@ -51,7 +57,7 @@ def ridge_flags(dist, sz, sy, sx):
                             break
                     if covered:
                         break
-                keep[k, j, i] = not covered
+                keep[kr, j, i] = not covered
     return keep
 
 
@@ -98,6 +104,244 @@ def paint_spheres(out, idx, radius, sz, sy, sx):
                         d2 = dzy2 + ((i - pi) * sx) ** 2
                         if d2 < r2 and out[k, j, i] < tau:
                             out[k, j, i] = tau
+    return out
+
+
+#: Squared distance of a voxel with no outside voxel on any of its lines (int32 sentinel).
+EDT_INF = np.int32(2**31 - 1)
+
+
+@nb.njit(cache=True)
+def _envelope(f, n, out, v, zb):
+    """out[q] = min_p (f[p] + (q - p)^2) over the sites with f[p] < EDT_INF: the lower
+    envelope of parabolas (Felzenszwalb & Huttenlocher 2012, Theory Comput 8:415), exact on
+    integers (an envelope break lies at a rational with denominator < 2n, never within
+    float64 rounding of an integer unless it is one, where both parabolas agree)."""
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if fq >= EDT_INF:
+            continue
+        if k < 0:
+            k = 0
+            v[0] = q
+            zb[0] = -np.inf
+            zb[1] = np.inf
+            continue
+        while True:  # drop the parabolas the new one hides (zb[0] = -inf stops at k = 0)
+            p = v[k]
+            s = ((fq + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+            if s <= zb[k]:
+                k -= 1
+            else:
+                break
+        k += 1
+        v[k] = q
+        zb[k] = s
+        zb[k + 1] = np.inf
+    if k < 0:
+        for q in range(n):
+            out[q] = EDT_INF
+        return
+    k = 0
+    for q in range(n):
+        while zb[k + 1] < q:
+            k += 1
+        p = v[k]
+        out[q] = (q - p) * (q - p) + f[p]
+
+
+@nb.njit(parallel=True, cache=True)
+def edt_squared(mask):
+    """Squared Euclidean distance [voxels^2] from each True voxel centre to the nearest
+    False one (0 on False voxels; EDT_INF where a voxel's lines hold no False voxel at
+    all), int32, cubic voxels: three separable passes (x by two sweeps, then y and z by
+    lower envelopes), in parallel over planes. Outside the array nothing is False (the
+    structure continues), as in scipy.ndimage.distance_transform_edt."""
+    nz, ny, nx = mask.shape
+    out = np.empty((nz, ny, nx), dtype=np.int32)
+    big = nx + ny + nz + 1
+    for k in nb.prange(nz):  # x: distance to the nearest False voxel of the row
+        for j in range(ny):
+            last = -big
+            for i in range(nx):
+                if not mask[k, j, i]:
+                    last = i
+                out[k, j, i] = i - last
+            last = nx + big
+            for i in range(nx - 1, -1, -1):
+                if not mask[k, j, i]:
+                    last = i
+                d = min(out[k, j, i], last - i)
+                out[k, j, i] = d * d if d < big else EDT_INF
+    for k in nb.prange(nz):  # y, column by column within the plane
+        f = np.empty(ny, dtype=np.int64)
+        g = np.empty(ny, dtype=np.int64)
+        v = np.empty(ny, dtype=np.int64)
+        zb = np.empty(ny + 1, dtype=np.float64)
+        for i in range(nx):
+            for j in range(ny):
+                f[j] = out[k, j, i]
+            _envelope(f, ny, g, v, zb)
+            for j in range(ny):
+                out[k, j, i] = min(g[j], EDT_INF)
+    block = 16
+    for j in nb.prange(ny):  # z, in blocks of columns gathered row by row
+        f = np.empty((block, nz), dtype=np.int64)
+        g = np.empty(nz, dtype=np.int64)
+        v = np.empty(nz, dtype=np.int64)
+        zb = np.empty(nz + 1, dtype=np.float64)
+        for i0 in range(0, nx, block):
+            w = min(block, nx - i0)
+            for k in range(nz):
+                for b in range(w):
+                    f[b, k] = out[k, j, i0 + b]
+            for b in range(w):
+                _envelope(f[b], nz, g, v, zb)
+                for k in range(nz):
+                    out[k, j, i0 + b] = min(g[k], EDT_INF)
+    return out
+
+
+@nb.njit(cache=True)
+def isqrt(n):
+    """floor(sqrt(n)) of an integer n >= 0, exact (n < 2^52)."""
+    r = int(np.sqrt(float(n)))
+    while r * r > n:
+        r -= 1
+    while (r + 1) * (r + 1) <= n:
+        r += 1
+    return r
+
+
+@nb.njit(parallel=True, cache=True)
+def ridge_flags_lattice(p2, qmin, offset_class, offset_m2, reach, k0, k1):
+    """True where the lattice ball of a voxel is inside no other voxel's within ``reach``,
+    for the rows k0 <= k < k1 (shape (k1 - k0, ny, nx)).
+
+    Cubic voxels, voxel units: voxel p paints the lattice ball {x : |x - p|^2 < p2[p]}
+    (p2 the squared distance to the nearest outside voxel centre, an integer). That ball
+    lies inside the ball of a voxel q = p + e when p2[q] >= Q(p2[p], e), the smallest such
+    squared radius: ``qmin[c, P]`` tabulated for P below ``qmin.shape[1]`` (the offset's
+    class c = ``offset_class[|e_z|, |e_y|, |e_x|]``, -1 for e = 0), and past the table the
+    sufficient bound P + m + ceil(2 sqrt((P - 1) m)) (m = |e|^2 = ``offset_m2[c]``: every x
+    of the ball has |x - q| <= sqrt(P - 1) + sqrt(m)). Exact either way: a removed ball
+    paints nothing the containing one does not.
+    """
+    nz, ny, nx = p2.shape
+    ntab = qmin.shape[1]
+    keep = np.zeros((k1 - k0, ny, nx), dtype=np.bool_)
+    for kr in nb.prange(k1 - k0):
+        k = k0 + kr
+        for j in range(ny):
+            for i in range(nx):
+                p = p2[k, j, i]
+                if p <= 0:
+                    continue
+                covered = False
+                for dk in range(-reach, reach + 1):
+                    kk = k + dk
+                    if kk < 0 or kk >= nz:
+                        continue
+                    for dj in range(-reach, reach + 1):
+                        jj = j + dj
+                        if jj < 0 or jj >= ny:
+                            continue
+                        for di in range(-reach, reach + 1):
+                            ii = i + di
+                            if ii < 0 or ii >= nx:
+                                continue
+                            c = offset_class[abs(dk), abs(dj), abs(di)]
+                            if c < 0:
+                                continue
+                            if p < ntab:
+                                need = qmin[c, p]
+                            else:
+                                m = offset_m2[c]
+                                t = 4 * (p - 1) * m
+                                r = isqrt(t)
+                                if r * r < t:
+                                    r += 1
+                                need = p + m + r
+                            if p2[kk, jj, ii] >= need:
+                                covered = True
+                                break
+                        if covered:
+                            break
+                    if covered:
+                        break
+                keep[kr, j, i] = not covered
+    return keep
+
+
+@nb.njit(cache=True)
+def _next_unpainted(row, i):
+    """The first unpainted index >= i of a row whose painted voxels point past themselves
+    (a union-find with path compression: amortised constant time)."""
+    r = i
+    while row[r] != r:
+        r = row[r]
+    while row[i] != r:
+        nxt = row[i]
+        row[i] = r
+        i = nxt
+    return r
+
+
+@nb.njit(parallel=True, cache=True)
+def paint_lattice(out, idx, p2, tau):
+    """out[x] = the largest tau_p over the lattice balls {x : |x - p|^2 < p2_p} that hold x
+    (voxel units, cubic voxels; ``out`` zero on entry, and zero where no ball reaches).
+
+    The volume is split into z-slabs, each written by one thread. Within a slab the balls
+    are painted from the largest tau down, so the first ball to reach a voxel sets it; the
+    painted voxels of each row are skipped by a union-find over the row, so a ball costs
+    one step per row it crosses plus one per voxel it paints first, not one per voxel it
+    covers (the marrow's balls cover every voxel hundreds of times). Each row's span is
+    exact (integer square roots). ``idx`` sorted by z.
+    """
+    nz, ny, nx = out.shape
+    m = idx.shape[0]
+    pmax = 1
+    for n in range(m):
+        if p2[n] > pmax:
+            pmax = p2[n]
+    reach = isqrt(pmax - 1) + 1
+    # slabs at least a sphere's reach thick (a ball crossing many slabs is set up in each)
+    nslab = max(1, min(nz, 64, nz // reach))
+    zc = idx[:, 0]
+    for s in nb.prange(nslab):
+        z0 = (s * nz) // nslab
+        z1 = ((s + 1) * nz) // nslab
+        lo = np.searchsorted(zc, z0 - reach)
+        hi = np.searchsorted(zc, z1 + reach)
+        if hi <= lo:
+            continue
+        order = np.argsort(-tau[lo:hi], kind="mergesort")
+        nxt = np.empty((z1 - z0, ny, nx + 1), dtype=np.int32)
+        for k in range(z1 - z0):
+            for j in range(ny):
+                for i in range(nx + 1):
+                    nxt[k, j, i] = i
+        for o in range(hi - lo):
+            n = lo + order[o]
+            pk, pj, pi = idx[n, 0], idx[n, 1], idx[n, 2]
+            inner = p2[n] - 1  # |x - p|^2 <= p2 - 1
+            t = tau[n]
+            rk = isqrt(inner)
+            for k in range(max(pk - rk, z0), min(pk + rk, z1 - 1) + 1):
+                remk = inner - (k - pk) * (k - pk)
+                rj = isqrt(remk)
+                row_k = nxt[k - z0]
+                for j in range(max(pj - rj, 0), min(pj + rj, ny - 1) + 1):
+                    w = isqrt(remk - (j - pj) * (j - pj))
+                    ib = min(pi + w, nx - 1)
+                    row = row_k[j]
+                    i = _next_unpainted(row, max(pi - w, 0))
+                    while i <= ib:
+                        out[k, j, i] = t
+                        row[i] = i + 1
+                        i = _next_unpainted(row, i + 1)
     return out
 
 

@@ -80,13 +80,15 @@ class Morphometry:
 _ARCHITECTURE_KEYS = ("da", "fabric_eigenvalues", "fabric_eigenvectors", "conn_d_per_mm3", "smi")
 
 
-def measure_architecture(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, seed: int = 0) -> dict:
+def measure_architecture(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, seed: int = 0,
+                         progress=None) -> dict:
     """DA, fabric eigen-decomposition, Conn.D and SMI of a binary bone volume.
 
     Args:
         mask: True = bone, shape (nz, ny, nx), at least 2 voxels on each axis.
         spacing_mm: voxel size along (z, y, x) [mm].
         seed: seed of the fabric's test lines (the same seed, the same numbers).
+        progress: called as progress(done, 3) after the fabric, Conn.D and SMI.
 
     Returns:
         The five architecture fields of :class:`Morphometry`, by name.
@@ -95,19 +97,27 @@ def measure_architecture(mask: np.ndarray, spacing_mm: tuple[float, float, float
     from bonesph.morphometry.fabric import measure_fabric
     from bonesph.morphometry.smi import structure_model_index
 
+    say = progress or (lambda _d, _t: None)
     fab = measure_fabric(mask, spacing_mm, seed=seed)
+    say(1, 3)
+    conn_d = measure_connectivity(mask, spacing_mm).conn_d_per_mm3
+    say(2, 3)
+    smi = structure_model_index(mask, spacing_mm).smi
+    say(3, 3)
     return {
         "da": fab.da,
         "fabric_eigenvalues": tuple(float(v) for v in fab.eigenvalues),
         "fabric_eigenvectors": tuple(tuple(float(c) for c in row) for row in fab.eigenvectors),
-        "conn_d_per_mm3": measure_connectivity(mask, spacing_mm).conn_d_per_mm3,
-        "smi": structure_model_index(mask, spacing_mm).smi,
+        "conn_d_per_mm3": conn_d,
+        "smi": smi,
     }
 
 
 #: above this many voxels Tb.Th and Tb.Sp are computed slab by slab (the same numbers,
-#: a bounded memory: thickness.mean_local_thickness)
+#: a bounded memory: thickness.mean_local_thickness), in slabs of about SLAB_SIZE voxels
+#: (about 7 bytes a voxel of a slab and its margins while its distances are taken)
 SLAB_VOXELS = 50_000_000
+SLAB_SIZE = 100_000_000
 
 
 def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source: str = "",
@@ -121,7 +131,8 @@ def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source:
         source: name used in error messages.
         architecture: also measure the fabric, Conn.D and SMI (:func:`measure_architecture`).
         progress: called as progress(done, total) through the two thickness measurements
-            (of volumes above SLAB_VOXELS, computed slab by slab).
+            (slab by slab above SLAB_VOXELS) and the three of the architecture (each
+            counted as one thickness pass).
 
     Returns:
         The :class:`Morphometry` of the whole array.
@@ -141,24 +152,33 @@ def measure(mask: np.ndarray, spacing_mm: tuple[float, float, float], *, source:
     if n_bone == n:
         raise InputError(f"{where}the segmentation is all bone: no marrow space to measure",
                          "raise the lower end of the greyscale window or use --otsu")
+    ny, nx = mask.shape[1:]
+    slabs = 1 if n <= SLAB_VOXELS else -(-mask.shape[0] // max(16, SLAB_SIZE // max(ny * nx, 1)))
+    total = 2 * slabs + (2 * slabs if architecture else 0)  # the architecture weighs about a thickness pass
+
+    def stage(first: int, weight: float):
+        if progress is None:
+            return None
+        return lambda d, t: progress(min(total, first + int(round(weight * d / t))), total)
+
     if n > SLAB_VOXELS:
         from bonesph.morphometry.thickness import mean_local_thickness
 
-        ny, nx = mask.shape[1:]
-        slab = max(16, 20_000_000 // max(ny * nx, 1))  # ~20 M voxels a slab
-
-        def half(k):
-            return None if progress is None else (lambda d, t: progress(k * t + d, 2 * t))
-
-        tb_th = mean_local_thickness(mask, spacing_mm, slab=slab, progress=half(0))
-        tb_sp = mean_local_thickness(mask, spacing_mm, invert=True, slab=slab, progress=half(1))
+        slab = max(16, SLAB_SIZE // max(ny * nx, 1))
+        tb_th = mean_local_thickness(mask, spacing_mm, slab=slab, progress=stage(0, slabs))
+        tb_sp = mean_local_thickness(mask, spacing_mm, invert=True, slab=slab, progress=stage(slabs, slabs))
     else:
         th = local_thickness(mask, spacing_mm)
         tb_th = float(th[mask].mean(dtype=np.float64))
         del th
+        if progress is not None:
+            progress(1, total)
         sp = local_thickness(~mask, spacing_mm)
         tb_sp = float(sp[~mask].mean(dtype=np.float64))
+        del sp
+        if progress is not None:
+            progress(2, total)
     bv_tv = n_bone / n
-    extra = measure_architecture(mask, spacing_mm) if architecture else {}
+    extra = measure_architecture(mask, spacing_mm, progress=stage(2 * slabs, 2 * slabs)) if architecture else {}
     return Morphometry(bv_tv=bv_tv, tb_th_mm=tb_th, tb_sp_mm=tb_sp, tb_n_per_mm=bv_tv / tb_th,
                        voxel_count=n, spacing_mm=tuple(float(s) for s in spacing_mm), **extra)

@@ -439,7 +439,8 @@ def test_measure_architecture_keys_and_cli_threshold(tmp_path):
     sitk.WriteImage(img, str(tmp_path / "plates.nrrd"))
     r = CliRunner().invoke(app, ["morphometry", str(tmp_path / "plates.nrrd"), "--threshold", "200", "--json"])
     assert r.exit_code == 0, r.output
-    out = json.loads(r.output)
+    text = r.stdout  # the progress goes to stderr (mixed into stdout by click < 8.2: skip to the JSON)
+    out = json.loads(text[text.index("{"):])
     assert out["bv_tv"] == pytest.approx(6 / 24)
     assert abs(out["da"] - 1) < 0.01 and abs(out["smi"]) < 1e-9
     assert abs(out["fabric_eigenvectors"][2][0]) > 0.999  # the plates' normal is x
