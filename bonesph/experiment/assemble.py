@@ -168,7 +168,7 @@ def build_specimen(case: Case, *, progress: Callable[[int, int], None] | None = 
 def _measured_exponent(case: Case, opts, volume, seg) -> dict:
     """The partial-volume exponent of the case's pooling, measured on a central cube of
     the segmented voxels (bonesph.homogenization.partial_volume)."""
-    from bonesph.homogenization.partial_volume import CUBE_MM, objective_exponent
+    from bonesph.homogenization.partial_volume import CUBE_MM, EXPONENT_BOUNDS, objective_exponent
     from bonesph.specimen.segmentation import window_mask
 
     sz, sy, sx = volume.spacing_mm
@@ -188,6 +188,14 @@ def _measured_exponent(case: Case, opts, volume, seg) -> dict:
     fit = objective_exponent(cube, float(sx), group=opts.group, fill_fraction=opts.fill_fraction,
                              settings=case.solver.settings(), quantity=quantity,
                              measure=yield_stress if quantity == "yield" else None)
+    if fit.clamped:  # the bound is no match: say so before a run on it, not after
+        lo, hi = EXPONENT_BOUNDS
+        ratio = fit.e_model / fit.e_reference if fit.e_reference > 0 else float("inf")
+        raise InputError(f"partial_exponent = {case.specimen.partial_exponent!r}: no exponent in [{lo:g}, {hi:g}] "
+                         f"gives the pooled model the reference's {fit.quantity} (at k = {fit.exponent:g} it is "
+                         f"{ratio:.3g} x the reference, {fit.e_reference:.4g}; trials {fit.trials})",
+                         "give partial_exponent a number, or match the other quantity ('auto' the modulus, "
+                         "'auto-yield' the compressive yield)")
     out = fit.as_dict()
     if quantity == "yield":  # the yield match depends on the bone law: record which
         out["bone"] = bone_section(case).model_dump()

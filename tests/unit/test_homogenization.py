@@ -252,3 +252,29 @@ def test_partial_volume_exponent_can_match_the_compressive_yield_stress():
                              measure=lambda c, v, g, f, k: cube_yield_stress(c, v, g, f, k, case))
     assert fit.quantity == "yield" and not fit.clamped
     assert abs(np.log(fit.e_model / fit.e_reference)) < TOLERANCE
+
+
+def test_a_clamped_exponent_fit_stops_the_build_naming_the_gap(monkeypatch):
+    """An exponent at its bound is no match (measured: the yield match of the two-level-cut
+    specimen 1 at 0.277 mm ended at k = 4 with the model 13.5x the reference): the build
+    stops before a run on it, naming the quantity, the gap and the fix."""
+    from types import SimpleNamespace
+
+    from bonesph.experiment import assemble
+    from bonesph.experiment.case import parse_case
+    from bonesph.homogenization import partial_volume
+    from bonesph.specimen.segmentation import Segmentation
+
+    def clamped(*_a, **kw):
+        return partial_volume.ExponentFit(exponent=4.0, e_reference=0.00255, e_model=0.0345, clamped=True,
+                                          trials=[[1.0, 0.276], [2.0, 0.0916], [4.0, 0.0345]],
+                                          quantity=kw.get("quantity", "modulus"))
+
+    monkeypatch.setattr(partial_volume, "objective_exponent", clamped)
+    case = parse_case({"specimen": {"specimen_row": 1, "fill_rule": "partial", "partial_exponent": "auto-yield"}},
+                      source="test")
+    volume = SimpleNamespace(spacing_mm=(0.035,) * 3, shape=(40, 40, 40), data=np.ones((40, 40, 40), np.uint8),
+                             source="test")
+    with pytest.raises(InputError, match=r"no exponent in \[0.5, 4\].*yield.*13.5 x the reference"):
+        assemble._measured_exponent(case, SimpleNamespace(group=8, fill_fraction=0.2), volume,
+                                    Segmentation(lo=1, hi=1, method="binary"))
