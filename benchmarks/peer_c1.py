@@ -36,7 +36,7 @@ E, NU, RHO = 300.0, 0.3, 1.8e-9
 FE_RATIO = 1.419
 
 
-def _model(nx: int, nz: int, *, cfl: float, dtype: str, loading=None):
+def _model(nx: int, nz: int, *, cfl: float, dtype: str, loading=None, h_factor: float | None = None):
     from bonesph.sph.materials import elastic
     from bonesph.sph.model import build_model
     from bonesph.sph.settings import SolverSettings
@@ -44,13 +44,14 @@ def _model(nx: int, nz: int, *, cfl: float, dtype: str, loading=None):
 
     par = elastic.ElasticParams(youngs_modulus_mpa=E, poisson_ratio=NU, density_t_per_mm3=RHO)
     x = lattice(nx, nx, nz, DX)
-    s = SolverSettings(cfl=cfl, dtype=dtype)
+    s = SolverSettings(cfl=cfl, dtype=dtype, **({} if h_factor is None else {"h_factor": h_factor}))
     return build_model(x, spacing_mm=DX, materials=[("block", elastic, par, np.arange(len(x)))], settings=s,
                        loading=loading), par
 
 
 def run_c1(*, hold_transits: float = 3.0, cfl: float | None = None, dtype: str = "float64",
-           stiffness_factor: float = 2.0, nx: int = NX, nz: int = NZ, device: str = "cpu") -> dict:
+           stiffness_factor: float = 2.0, nx: int = NX, nz: int = NZ, device: str = "cpu",
+           h_factor: float | None = None) -> dict:
     """The c1 indentation; returns its row (steps, wall_s, particle_steps_per_s, ratio, ...).
     cfl None: the solver's default."""
     from dataclasses import replace
@@ -75,14 +76,14 @@ def run_c1(*, hold_transits: float = 3.0, cfl: float | None = None, dtype: str =
     lo = Loading(indenter=punch, indenter_speed_mm_s=d / t_load, ramp_time_s=0.02 * t_load, stop_offset_mm=d,
                  friction_coefficient=0.0, contact_stiffness_n_per_mm=stiffness_factor * E * DX,
                  contact_radius_mm=0.5 * DX, fixed=bottom)
-    model, _ = _model(nx, nz, cfl=cfl, dtype=dtype, loading=lo)
+    model, _ = _model(nx, nz, cfl=cfl, dtype=dtype, loading=lo, h_factor=h_factor)
     n = model.n
     r = np.hypot(xs[:, 0] - 0.5 * L, xs[:, 1] - 0.5 * L)
     n_top = int(((xs[:, 2] < DX) & (r <= a + 1e-9)).sum())
     a_eff = math.sqrt(n_top * DX**2 / math.pi)
 
     # warm-up: compile (or load from the cache) every loop on a small block
-    w, _ = _model(6, 4, cfl=cfl, dtype=dtype, loading=replace(lo, indenter=Indenter.flat(
+    w, _ = _model(6, 4, cfl=cfl, dtype=dtype, h_factor=h_factor, loading=replace(lo, indenter=Indenter.flat(
         diameter_mm=0.3, centre_xy=(0.3, 0.3), tip_z=0.0), fixed=np.arange(36)))
     ws = make_stepper(w, device=device)
     for _ in range(3):
@@ -154,11 +155,14 @@ def main() -> None:
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--stiffness-factor", type=float, default=2.0)
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--h-factor", type=float, default=None,
+                    help="h / dx (default: the solver's 1.2, support 2.4 dx, 56 neighbours on this lattice; "
+                         "1.005 gives LAMMPS's support of the deck, 2.01 dx, 32 neighbours)")
     ap.add_argument("--lammps-log", type=Path, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     row = run_c1(hold_transits=args.hold_transits, cfl=args.cfl, dtype=args.dtype,
-                 stiffness_factor=args.stiffness_factor, device=args.device)
+                 stiffness_factor=args.stiffness_factor, device=args.device, h_factor=args.h_factor)
     rows = [row]
     if args.lammps_log is not None:
         rows.insert(0, read_lammps_log(args.lammps_log))
