@@ -243,10 +243,14 @@ def gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_m
     times grad_i W_ij): L_raw += (v_j - v_i) (x) g and M^T[b, a] -= q_a g_b, since
     x_j - x_i = -q. Folding m_j/rho_i into g once costs a third fewer operations than
     scaling both differences by it (the pass is bound by scalar floating-point work).
+    M = -sum_j c q (x) q is symmetric for a radial kernel (g is parallel to q), so six
+    sums suffice: 15 accumulators fit the 16 vector registers of x86-64, where the 18 of
+    the full M spilled to the stack on every pair (measured: the pass 3x slower with the
+    correction than without).
     """
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
-    # M^T accumulated in scalars (registers), written to Mt after the pass
-    t00 = t01 = t02 = t10 = t11 = t12 = t20 = t21 = t22 = 0.0 * x[i, 0]
+    # the symmetric M accumulated in scalars (registers), written to Mt after the pass
+    t00 = t01 = t02 = t11 = t12 = t22 = 0.0 * x[i, 0]
     vi0 = v[i, 0]
     vi1 = v[i, 1]
     vi2 = v[i, 2]
@@ -276,23 +280,20 @@ def gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_m
         l22 += d2 * g2
         if use_correction:
             t00 -= q0 * g0
-            t10 -= q0 * g1
-            t20 -= q0 * g2
-            t01 -= q1 * g0
+            t01 -= q0 * g1
+            t02 -= q0 * g2
             t11 -= q1 * g1
-            t21 -= q1 * g2
-            t02 -= q2 * g0
-            t12 -= q2 * g1
+            t12 -= q1 * g2
             t22 -= q2 * g2
     if use_correction:
         Mt[0, 0] = t00
         Mt[0, 1] = t01
         Mt[0, 2] = t02
-        Mt[1, 0] = t10
+        Mt[1, 0] = t01
         Mt[1, 1] = t11
         Mt[1, 2] = t12
-        Mt[2, 0] = t20
-        Mt[2, 1] = t21
+        Mt[2, 0] = t02
+        Mt[2, 1] = t12
         Mt[2, 2] = t22
         active[i] = correction_inverse(Mt, det_min, s_min, out, S, Q)
         for a in range(3):

@@ -30,8 +30,10 @@ RATIO_LO, RATIO_HI = 0.75, 1.20
 CUBES = ["1098_4", "1386_3", "1098_1"]  # three of the lightest (fast); volFrac 0.139, 0.157, 0.169
 
 
-# the default run checks one cube; all three with -m slow (the default suite's time)
-@pytest.mark.parametrize("name", [pytest.param(c, marks=pytest.mark.slow) if c != "1098_1" else c for c in CUBES])
+# all three with -m slow (42 s a cube: the default suite's time); the default run checks the
+# apparent stiffness on phantoms with exact answers (test_homogenization, test_cli)
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CUBES)
 def test_cube_ratio_in_band(name):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import femur_cubes as fc

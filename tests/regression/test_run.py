@@ -241,6 +241,7 @@ def test_a_meshed_rod_indents_like_the_analytic_one(specimen, tmp_path, tip):
     np.testing.assert_allclose(fm, fa, rtol=0.10)
 
 
+@pytest.mark.slow  # 27 s; tests/unit/test_motion.py checks every segment kind in the default run
 def test_a_run_in_phases_pushes_holds_turns_and_pulls_out(specimen, tmp_path):
     """push to 0.4 mm, hold, turn 30 degrees, pull out: every segment ends on its
     target (the displacement and the angle logged at its last row), the pull-out force is

@@ -101,6 +101,7 @@ def test_study_runs_skips_done_cases_and_writes_predicted_forces(shared_data, tm
     assert (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns == stamp
 
 
+@pytest.mark.slow  # 23 s (a study stopped mid-run); the resume of finished cases stays in the default run
 def test_stopped_study_marks_its_running_cases_interrupted(shared_data, tmp_path, client):
     """SIGTERM to the study process: the workers cannot catch it (cases run off their main
     thread), so the study marks each case still 'running' as 'interrupted', re-raises,

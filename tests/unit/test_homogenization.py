@@ -170,6 +170,7 @@ def test_prism_mixed_gives_area_fraction():
     assert any("normal to x" in note for note in r.notes)
 
 
+@pytest.mark.slow  # 54 s cold (three operators compiled); the plates and the dense cube check each bound
 def test_mixed_is_softer_than_kubc_uniaxial_strain():
     x, vol, box = _lattice(_porous(5, 12), 0.1)
     kubc = apparent_stiffness(x, vol, 0.1, box, bc="kubc", rtol=1e-9)

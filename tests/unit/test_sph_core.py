@@ -107,18 +107,24 @@ def test_half_pair_forces_equal_full_rows():
     import numba
 
     from bonesph.sph.backends import cpu_loops as _cpu
-    from bonesph.sph.backends import SERIAL_BELOW
     from bonesph.sph.neighbours import build_neighbours
 
     x, rng = _cloud(n_side=17)
     n = len(x)
-    assert n >= SERIAL_BELOW  # the parallel (half-pair) path
+    assert n >= 4000  # the default SERIAL_BELOW: a model that takes the parallel path
     nl = build_neighbours(x, 0.12, 0)
     m, rho, v, sig = _random_fields(rng, n)
     R = np.zeros((n, 3, 3))
     _cpu.artificial_stress(sig, rho, 0.3, R)
     C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
-    _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
+    _cpu.gradient.parallel(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
+    C1, L1, act1 = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+    _cpu.gradient.serial(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C1, act1, L1)
+    # the same per-particle body on each thread, compiled twice: the compilers may contract
+    # different products into FMAs, so equal to round-off of the ~20-term sums, not bitwise
+    np.testing.assert_allclose(L1, L, rtol=0, atol=1e-12 * np.abs(L).max())
+    np.testing.assert_allclose(C1, C, rtol=0, atol=1e-12 * np.abs(C).max())
+    np.testing.assert_array_equal(act1, act)
     band = int(_cpu.forward_band(nl.rows, nl.j))
     i_of = np.repeat(np.arange(n), nl.counts)
     assert band == int((nl.j - i_of).max())

@@ -32,12 +32,16 @@ method                      what it does (the stage of ``advance``)
 
 from __future__ import annotations
 
+import os as _os
+
 __all__ = ["SERIAL_BELOW", "DEVICES", "cuda_available"]
 
 #: Below this many particles the CPU loops run on one thread: the start-up and join of
 #: each parallel loop (tens of microseconds, up to a millisecond on a busy machine) costs
 #: more than it saves on small verification models.
-SERIAL_BELOW = 4000
+#: ``BONESPH_SERIAL_BELOW`` overrides it (0: always parallel; a huge number: always serial,
+#: which also skips compiling the parallel copies, as the test suite does).
+SERIAL_BELOW = int(_os.environ.get("BONESPH_SERIAL_BELOW", "4000"))
 
 #: The devices a stepper can run on.
 DEVICES = ("cpu", "cuda")
