@@ -767,6 +767,8 @@ def stats_cmd(
         typer.echo(f"  {e['displacement_mm']:g} mm: Spearman rho vs BV/TV {rho}, n {e['n']}")
     if report is not None:
         typer.echo(f"report: {report / 'report.html'}")
+        if (report / "report.png").is_file():
+            typer.echo(f"screenshot: {report / 'report.png'}")
 
 
 @app.command("study")

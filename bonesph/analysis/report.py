@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import base64
 import html
+import os
+import shutil
+import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +15,10 @@ import numpy as np
 from bonesph.analysis.agreement import ForceTable
 from bonesph.io.atomic import atomic_path
 
-__all__ = ["write_report", "curve_band"]
+__all__ = ["write_report", "curve_band", "screenshot", "BROWSERS"]
+
+#: headless browsers tried for the page's screenshot, in order (the first on the PATH)
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 
 
 def _plt():
@@ -145,6 +152,9 @@ def write_report(folder: Path, res: dict, measured: ForceTable, predicted: Force
     table = "".join(f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td></tr>" for a, b in rows)
     sp = "".join(f"<tr><td>{e['displacement_mm']:g}</td><td>{e['n']}</td><td>{_fmt(e['rho'], '.3f')}</td>"
                  f"<td>{_fmt(e['p'], '.3g')}</td></tr>" for e in res["spearman_by_mm"])
+    if not sp:
+        sp = ('<tr><td colspan="4">not computed: no BV/TV of the specimens (bonesph stats --specimens '
+              'specimens.csv)</td></tr>')
     imgs = "".join(f'<figure><img src="data:image/png;base64,{base64.b64encode((folder / n).read_bytes()).decode()}"'
                    f' alt="{n}"><figcaption>{c}</figcaption></figure>'
                    for n, c in (("scatter.png", "measured vs predicted, identity line"),
@@ -179,4 +189,44 @@ Differences are predicted - measured. Statistics: Lin 1989/2000 (CCC, z-transfor
 {maps_html}</body></html>"""
     with atomic_path(folder / "report.html") as tmp:
         tmp.write_text(page, encoding="utf-8")
+    shot = screenshot(folder / "report.html", folder / "report.png",
+                      height=_page_height(len(curves or {}), len(maps or {})))
+    if shot is None:  # no browser: a screenshot of an earlier page would mislead
+        (folder / "report.png").unlink(missing_ok=True)
     return folder / "report.html"
+
+
+def _page_height(n_curves: int, n_maps: int) -> int:
+    """A window tall enough for the whole page [px]: tables and two plots, the curves'
+    grid, one row of maps per specimen (headless screenshots take the window, not the
+    page)."""
+    return 2200 + 320 * max((n_curves + 2) // 3, 2) + 330 * n_maps
+
+
+def screenshot(page: Path, png: Path, width: int = 1400, height: int = 3000, timeout_s: float = 120.0) -> Path | None:
+    """The page as a browser draws it: ``png`` from the first headless browser of
+    :data:`BROWSERS` on the PATH (none: nothing written, None returned). A reviewer sees
+    what the report looks like without opening it, and the check that the page renders is
+    a real browser's. ``BONESPH_NO_SCREENSHOT=1`` turns it off. A browser that fails or
+    hangs leaves a warning, never a failed report (the page itself is written first)."""
+    if os.environ.get("BONESPH_NO_SCREENSHOT"):
+        return None
+    exe = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
+    if exe is None:
+        return None
+    png = Path(png)
+    tmp = png.with_name(f".{png.stem}.part.png")  # renamed onto png only when it is a PNG
+    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+           f"--window-size={int(width)},{int(height)}", f"--screenshot={tmp}", Path(page).resolve().as_uri()]
+    try:
+        subprocess.run(cmd, capture_output=True, timeout=timeout_s, check=False)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        tmp.unlink(missing_ok=True)
+        warnings.warn(f"no screenshot of {page}: {exe} failed ({e})", stacklevel=2)
+        return None
+    if not (tmp.is_file() and tmp.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"):
+        tmp.unlink(missing_ok=True)
+        warnings.warn(f"no screenshot of {page}: {exe} wrote no PNG", stacklevel=2)
+        return None
+    os.replace(tmp, png)
+    return png

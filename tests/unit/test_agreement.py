@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -131,3 +132,59 @@ def test_stats_cli_json_and_report(tmp_path, shared_data):
     assert 0 < out["c_b"] < 1
     for name in ("scatter.png", "bland_altman.png", "curves.png", "report.html", "stats.json"):
         assert (tmp_path / "rep" / name).is_file()
+
+
+def _report_inputs(shared_data):
+    from bonesph.analysis.agreement import agreement
+
+    meas = read_forces(shared_data / "calibration_forces.csv")
+    pred = ForceTable(meas.specimen, meas.tip, meas.displacement_mm, meas.force_n * 1.1, "pred")
+    return agreement(meas, pred), meas, pred
+
+
+def _fake_browser(folder, body):
+    folder.mkdir()
+    exe = folder / "chromium"
+    exe.write_text("#!/bin/sh\n" + body)
+    exe.chmod(0o755)
+    return folder
+
+
+def test_report_screenshot_comes_from_the_browser_on_the_path(tmp_path, shared_data, monkeypatch):
+    """The page's screenshot is the headless browser's PNG (here a stand-in that copies a
+    PNG to where --screenshot= says, so the call's arguments are what is checked); a
+    browser that writes nothing leaves a warning, the page, and no stale report.png."""
+    from bonesph.analysis.report import write_report
+
+    src = tmp_path / "src.png"
+    src.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(32)))
+    good = _fake_browser(tmp_path / "good", 'for a in "$@"; do case "$a" in --screenshot=*) '
+                         f'/bin/cp "{src}" "${{a#--screenshot=}}";; esac; done\n')
+    bad = _fake_browser(tmp_path / "bad", "exit 1\n")
+    monkeypatch.delenv("BONESPH_NO_SCREENSHOT", raising=False)
+    res, meas, pred = _report_inputs(shared_data)
+    monkeypatch.setenv("PATH", str(good))
+    page = write_report(tmp_path / "rep", res, meas, pred)
+    shot = tmp_path / "rep" / "report.png"
+    assert page.is_file() and shot.read_bytes() == src.read_bytes()
+    monkeypatch.setenv("PATH", str(bad))
+    with pytest.warns(UserWarning, match="wrote no PNG"):
+        write_report(tmp_path / "rep", res, meas, pred)
+    assert (tmp_path / "rep" / "report.html").is_file() and not shot.exists()
+    assert not list((tmp_path / "rep").glob(".report*"))
+
+
+@pytest.mark.skipif(not shutil.which("chromium"), reason="no chromium on the PATH")
+def test_report_screenshot_in_a_real_browser(tmp_path, shared_data, monkeypatch):
+    """Chromium draws the page: a PNG of the window's size, not blank (the plots put
+    thousands of distinct colours on it)."""
+    import matplotlib.pyplot as plt
+
+    from bonesph.analysis.report import write_report
+
+    monkeypatch.delenv("BONESPH_NO_SCREENSHOT", raising=False)
+    res, meas, pred = _report_inputs(shared_data)
+    write_report(tmp_path / "rep", res, meas, pred)
+    img = plt.imread(tmp_path / "rep" / "report.png")
+    assert img.shape[1] == 1400 and img.shape[0] >= 2200
+    assert len(np.unique(img[..., :3].reshape(-1, 3), axis=0)) > 1000
