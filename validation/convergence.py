@@ -36,7 +36,10 @@ def collect(study: Path) -> list[tuple[int, str, float, int, float, float]]:
         if not m or not (case / "summary.json").exists():
             continue
         s = json.loads((case / "summary.json").read_text())
-        spacing = float(load_specimen(case / "specimen.h5").spacing_mm[0])
+        if (case / "specimen.h5").exists():
+            spacing = float(load_specimen(case / "specimen.h5").spacing_mm[0])
+        else:  # a case committed without its particles (run.json, summary.json, the force log)
+            spacing = float(json.loads((case / "run.json").read_text())["derived"]["spacing_mm"])
         tip = "sharp" if s["tip"] == "cone" else "flat"
         for p in s["forces_at_mm"]:
             rows.append((int(m.group(1)), tip, round(spacing, 5), int(m.group(4)), float(p["displacement_mm"]),
