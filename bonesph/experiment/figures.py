@@ -111,7 +111,8 @@ def plot_compaction_map(path: Path, delta_xz: np.ndarray, extent, *, title: str,
     fig, ax = plt.subplots(figsize=(4.6, min(9.0, 1.0 + 3.6 * aspect)))
     cs = _map(ax, delta_xz, extent, limit)
     fig.colorbar(cs, ax=ax, label="relative density change [-]", shrink=0.8)
-    ax.set(xlabel="x [mm]", ylabel="z [mm] (indentation axis)", title=title)
+    ax.set(xlabel="x [mm]", ylabel="z [mm] (indentation axis)")
+    fig.suptitle(title, fontsize=9)  # over the colour bar too: a case's name is wider than the map
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
