@@ -313,9 +313,9 @@ def build_experiment(case: Case, specimen) -> Experiment:
     mats = [("bone", bmod, bpar, bone)]
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
-    scale = partial_volume_scale(case, phi, mid == BONE, specimen.provenance)
+    scale, strain = partial_volume_scale(case, phi, mid == BONE, specimen.provenance)
     model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading, volumes=vols,
-                        stress_scale=scale)
+                        stress_scale=scale, strain_scale=strain)
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
         "resin_particles": int(resin.size), "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
@@ -335,6 +335,7 @@ def build_experiment(case: Case, specimen) -> Experiment:
         derived["path_mm"] = plan.path_mm
     if scale is not None:
         derived["partial_exponent"] = float(scale_exponent(case, specimen.provenance))
+        derived["partial_strength_ratio"] = float(case.specimen.partial_strength_ratio)
         derived["bone_volume_fraction_model"] = float((vols[bone] * phi[bone]).sum() / _box_volume(specimen))
     return Experiment(model=model, specimen=specimen, start_gap_mm=gap, travel_mm=travel, max_travel_mm=max_travel,
                       speed_mm_s=speed,

@@ -39,25 +39,32 @@ def bone_section(case: Case) -> BoneSection:
 
 
 def partial_volume_scale(case: Case, phi: np.ndarray, is_bone: np.ndarray,
-                         specimen_provenance: dict | None = None) -> np.ndarray | None:
-    """The stress scale of every particle: phi^k for bone under the partial fill rule (phi
-    the particle's group bone fraction, k = specimen.partial_exponent, or for 'auto' the
-    exponent measured when the specimen was pooled, from its provenance), 1 for resin;
-    None under the study's rule (every particle full bone).
+                         specimen_provenance: dict | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The stress and strain scales of every particle (sph.model.Model): for bone under
+    the partial fill rule s = phi^(rho k) and r = phi^(k (1 - rho)), so that the modulus
+    scales as phi^k and the flow stresses as phi^(rho k) (phi the particle's group bone
+    fraction, k = specimen.partial_exponent, or for 'auto' the exponent measured when the
+    specimen was pooled, from its provenance; rho = specimen.partial_strength_ratio, r = 1
+    at rho = 1); 1 for resin; (None, None) under the study's rule (every particle full
+    bone).
 
     Raises:
         InputError: a bone particle with no bone (phi = 0: its scale would be 0).
     """
     s = case.specimen
     if s.fill_rule != "partial":
-        return None
+        return None, None
     k = scale_exponent(case, specimen_provenance)
+    rho = float(s.partial_strength_ratio)
     phi = np.asarray(phi, float)
     if np.any(is_bone & ~(phi > 0)):
         raise InputError(f"{int((is_bone & ~(phi > 0)).sum())} bone particles have bone fraction 0: the partial "
                          "fill rule cannot scale them", "pool the specimen again (bonesph records each group's "
                          "bone fraction), or use fill_rule = 'study'")
-    return np.where(is_bone, np.clip(phi, 0.0, 1.0) ** k, 1.0)
+    phi = np.clip(phi, 0.0, 1.0)
+    stress = np.where(is_bone, phi ** (rho * k), 1.0)
+    strain = None if rho == 1.0 else np.where(is_bone, phi ** (k * (1.0 - rho)), 1.0)
+    return stress, strain
 
 
 def scale_exponent(case: Case, provenance: dict) -> float:

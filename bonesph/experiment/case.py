@@ -39,7 +39,7 @@ __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "
 
 #: What a run reads of a specimen section besides the specimen itself when the specimen
 #: is a file (the pooling is in the file): the jacket and the fill rule.
-RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "resin_bottom", "fill_rule", "partial_exponent")
+RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "resin_bottom", "fill_rule", "partial_exponent", "partial_strength_ratio")
 #: The fill fraction of each fill rule when the case gives none (specimen.fill_fraction).
 DEFAULT_FILL_FRACTION = {"study": 0.5, "partial": 0.2}
 #: the study's specimen table (packaged: bonesph/data/kulper2017_specimens.csv, the
@@ -127,6 +127,11 @@ class SpecimenSection(_Section):
                             "model's elastic modulus along z equals that of a fine reference model of the scan "
                             "(bonesph.homogenization.partial_volume); auto-yield: so that its compressive yield "
                             "stress does (minutes per specimen)")
+    partial_strength_ratio: float = Field(
+        1.0, description="rho: the partial-volume particle's flow stresses scale as phi^(rho k), its modulus as "
+                         "phi^k (1: both alike, the yield strain the tissue's; Gibson & Ashby's open-cell foam: "
+                         "sigma_pl ~ phi^1.5 against E ~ phi^2, rho = 0.75); its yield and fracture strains "
+                         "become the tissue's times phi^(k (rho - 1))")
     resin_mm: float = 1.0
     resin_bottom: bool = False
     jacket: Literal["particles", "wall", "bonded", "none"] = Field(
@@ -164,6 +169,11 @@ class SpecimenSection(_Section):
         if not isinstance(self.partial_exponent, str) and not 0 < self.partial_exponent <= 4:
             raise ValueError(f"partial_exponent = {self.partial_exponent} must be in (0, 4] (1: the bone "
                              "fraction itself, 2: the modulus-density power of trabecular bone)")
+        if not 0 < self.partial_strength_ratio <= 2:
+            raise ValueError(f"partial_strength_ratio = {self.partial_strength_ratio} must be in (0, 2] (1: the "
+                             "strength scales with the modulus, 0.75: Gibson & Ashby's open-cell foam)")
+        if self.partial_strength_ratio != 1.0 and self.fill_rule != "partial":
+            raise ValueError("partial_strength_ratio applies to fill_rule = 'partial' only")
         if self.resin_mm < 0:
             raise ValueError(f"resin_mm = {self.resin_mm} must be >= 0")
         return self
@@ -549,6 +559,7 @@ fill_rule = "study"         # "study": every particle is full bone; "partial": i
 # fill_fraction = 0.5       # a group with more bone than this becomes a particle (default 0.5 study, 0.2 partial)
 partial_exponent = "auto"   # k of the partial-volume scale phi^k (phi = the group's bone fraction); "auto":
                             # measured on the scan so the model is as stiff as a fine reference model of it
+partial_strength_ratio = 1.0 # rho: flow stresses scale as phi^(rho k), the modulus as phi^k (0.75: Gibson-Ashby)
 resin_mm = 1.0              # epoxy jacket on the four sides [mm]
 resin_bottom = false
 jacket = "particles"        # "particles" (the study), "wall" (rigid frictionless confinement, no resin

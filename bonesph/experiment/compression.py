@@ -152,7 +152,7 @@ def compress_cube(case, specimen, *, size_mm: float = 5.0, strain_end: float = 0
     phi = np.asarray(specimen.bone_fraction, float)[inside]
     dx = float(specimen.spacing_mm[0])
     bmod, bpar = bone_params(bone_section(case))
-    scale = partial_volume_scale(case, phi, np.ones(x.shape[0], bool), specimen.provenance)
+    scale, strain = partial_volume_scale(case, phi, np.ones(x.shape[0], bool), specimen.provenance)
     z_lo, z_hi = float(x[:, 2].min()), float(x[:, 2].max())
     bottom = np.flatnonzero(x[:, 2] > z_hi - 0.5 * dx)
     if not np.any(x[:, 2] < z_lo + 0.5 * dx) or bottom.size == 0:
@@ -167,7 +167,8 @@ def compress_cube(case, specimen, *, size_mm: float = 5.0, strain_end: float = 0
                       contact_stiffness_n_per_mm=case.solver.contact_stiffness_factor * bpar.youngs_modulus_mpa * dx,
                       contact_radius_mm=0.5 * dx, roller=bottom, roller_axes=np.array([False, False, True]))
     model = build_model(x, spacing_mm=dx, materials=[("bone", bmod, bpar, np.arange(x.shape[0]))],
-                        settings=case.solver.settings(), loading=loading, volumes=vols, stress_scale=scale)
+                        settings=case.solver.settings(), loading=loading, volumes=vols, stress_scale=scale,
+                        strain_scale=strain)
     stp = make_stepper(model)
     n_est = int(math.ceil(period / stp.stable_dt()))
     area = size_mm * size_mm

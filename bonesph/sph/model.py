@@ -163,6 +163,10 @@ class Model:
     material with every stress parameter times s_i (the material loops,
     :mod:`bonesph.sph.materials.loops`), and its wave speed is c sqrt(s_i) (its mass is
     kept: at s_i < 1 that is mass scaling, inertia only, as for the resin).
+    ``strain_scale`` (n,) r_i (ones unless the partial-volume strength has its own
+    exponent): the law sees r_i D, so the particle's curve is the material's stretched by
+    s_i in stress and 1 / r_i in strain (modulus s_i r_i E, flow stresses s_i sigma_u);
+    its wave speed is then c sqrt(s_i r_i).
     """
 
     x0: np.ndarray
@@ -181,6 +185,7 @@ class Model:
     w_dp: float
     original_index: np.ndarray
     stress_scale: np.ndarray | None = None
+    strain_scale: np.ndarray | None = None
     constraints: Constraints = field(init=False, repr=False)
     c_max: float = field(init=False, repr=False)
     m_min: float = field(init=False, repr=False)
@@ -193,6 +198,8 @@ class Model:
     def __post_init__(self) -> None:
         if self.stress_scale is None:
             object.__setattr__(self, "stress_scale", np.ones(self.n))
+        if self.strain_scale is None:
+            object.__setattr__(self, "strain_scale", np.ones(self.n))
         derived = {
             "constraints": Constraints.of(self.loading, self.n),
             "c_max": float(self.c_sound.max()) if self.n else 0.0,
@@ -286,7 +293,7 @@ class State:
 def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tuple[str, ModuleType, Any, np.ndarray]],
                 settings: SolverSettings = SolverSettings(), loading: Loading = Loading(),
                 volumes: np.ndarray | None = None, domain_margin_mm: float | None = None,
-                stress_scale: np.ndarray | None = None) -> Model:
+                stress_scale: np.ndarray | None = None, strain_scale: np.ndarray | None = None) -> Model:
     """Assemble a :class:`Model` from particle positions and material assignments.
 
     Args:
@@ -301,6 +308,8 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
             stop the run (default 20 spacings).
         stress_scale: each particle's stress scale s_i in (0, 1] (partial-volume
             particles; see :class:`Model`); default 1.
+        strain_scale: each particle's strain scale r_i > 0 (a partial-volume strength
+            exponent apart from the modulus's; see :class:`Model`); default 1.
 
     Particles are stored in the model in cell order (cells of the kernel support, raster
     z-y-x), so that neighbours sit close in memory; ``original_index[k]`` is the index in
@@ -352,17 +361,24 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
         if scale.shape != (n,) or not np.all((scale > 0) & (scale <= 1)):
             raise InputError("the stress scale must be one value in (0, 1] per particle",
                              "give the partial-volume scale phi^k of each particle (phi > 0)")
+    if strain_scale is None:
+        strain = np.ones(n)
+    else:
+        strain = np.ascontiguousarray(np.asarray(strain_scale, dtype=np.float64)[perm])
+        if strain.shape != (n,) or not np.all(np.isfinite(strain) & (strain > 0)):
+            raise InputError("the strain scale must be one positive value per particle",
+                             "give phi^(k (1 - rho)) of each particle (phi > 0)")
     rho0 = np.empty(n)
     c = np.empty(n)
     for b in blocks:
         rho0[b.idx] = b.params.density_t_per_mm3 * settings.mass_scaling
-        c[b.idx] = b.params.wave_speed / np.sqrt(settings.mass_scaling) * np.sqrt(scale[b.idx])
+        c[b.idx] = b.params.wave_speed / np.sqrt(settings.mass_scaling) * np.sqrt(scale[b.idx] * strain[b.idx])
     w_dp = float(kernel_reference(settings.kernel, np.array([spacing_mm]), h)[0][0])
     margin = 20 * spacing_mm if domain_margin_mm is None else domain_margin_mm
     return Model(x0=x0, volume0=vol, rho0=rho0, mass=rho0 * vol, spacing_mm=float(spacing_mm), h=float(h),
                  materials=tuple(blocks), n_state=n_state, c_sound=c, settings=settings, loading=loading,
                  domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp,
-                 original_index=perm, stress_scale=scale)
+                 original_index=perm, stress_scale=scale, strain_scale=strain)
 
 
 def _renumber_loading(lo: Loading, rank: np.ndarray) -> Loading:

@@ -193,6 +193,53 @@ def test_partial_volume_particles_are_the_material_scaled_by_phi_to_the_k(specim
     assert abs(summary["energy_balance_error_rel"]) < 0.05  # as the study rule's run (flat_run)
 
 
+def test_a_strength_exponent_apart_stretches_the_curve_in_strain(specimen, tmp_path):
+    """partial_strength_ratio rho: modulus phi^k, flow stresses phi^(rho k). With every
+    bone fraction 0.5, k = 2 and rho = 0.5 (stress scale s = 1/2, strain scale r = 1/2)
+    the run must equal, to round-off, the study's rule with E / 4, f_y / 2, f_r / 2 and the
+    fracture strain x 2 (the law under r D is the material's curve stretched by s in
+    stress and 1/r in strain: sigma(eps) = s sigma_mat(r eps)), penalty as in the test
+    above. Every scale is a power of 2, so each rescaling is exact. rho = 1 gives no
+    strain scale."""
+    from dataclasses import replace
+
+    from bonesph.experiment.bone_model import partial_volume_scale
+    from bonesph.experiment.records import read_force_log
+    from bonesph.experiment.run import run_case
+
+    half = replace(specimen, bone_fraction=np.full(specimen.particle_count, 0.5, np.float32))
+    base = _case("flat", specimen={"jacket": "wall"}, depth_mm=0.25, speed_mm_s=4000.0)
+    partial = base.model_copy(update={"specimen": base.specimen.model_copy(
+        update={"fill_rule": "partial", "partial_exponent": 2.0, "partial_strength_ratio": 0.5})})
+    b = base.materials.bone
+    scaled = base.model_copy(update={
+        "materials": base.materials.model_copy(update={"bone": b.model_copy(update={
+            "youngs_modulus_mpa": b.youngs_modulus_mpa / 4, "yield_stress_mpa": b.yield_stress_mpa / 2,
+            "residual_stress_mpa": b.residual_stress_mpa / 2, "fracture_strain": b.fracture_strain * 2})}),
+        "solver": base.solver.model_copy(update={"contact_stiffness_factor": 4 * base.solver.contact_stiffness_factor})})
+    summary = run_case(partial, tmp_path / "partial", specimen=half, echo=lambda m: None)
+    run_case(scaled, tmp_path / "scaled", specimen=half, echo=lambda m: None)
+    got, ref = (read_force_log(tmp_path / d / "force_displacement.csv") for d in ("partial", "scaled"))
+    np.testing.assert_array_equal(got["step"], ref["step"])
+    np.testing.assert_allclose(got["force_N"], ref["force_N"], rtol=1e-9, atol=1e-12)
+    # the bone yields in this run (else the strain scale would not be tested)
+    assert ref["plastic_mJ"].max() > 0.01 * ref["internal_mJ"].max() > 0
+    # the plastic dissipation is the equivalent material's, s / r times the law's own
+    np.testing.assert_allclose(got["plastic_mJ"], ref["plastic_mJ"], rtol=1e-9, atol=1e-15)
+    assert summary["derived"]["partial_strength_ratio"] == 0.5
+
+    # the scales themselves: s = phi^(rho k), r = phi^(k (1 - rho)); rho = 1 has no strain scale
+    phi = np.array([0.5, 0.25, 1.0, 0.3])
+    bone = np.array([True, True, True, False])
+    s, r = partial_volume_scale(partial, phi, bone)
+    np.testing.assert_allclose(s, [0.5, 0.25, 1.0, 1.0], rtol=1e-15)
+    np.testing.assert_allclose(r, [0.5, 0.25, 1.0, 1.0], rtol=1e-15)
+    one = partial.model_copy(update={"specimen": partial.specimen.model_copy(update={"partial_strength_ratio": 1.0})})
+    s1, r1 = partial_volume_scale(one, phi, bone)
+    assert r1 is None
+    np.testing.assert_allclose(s1, [0.25, 0.0625, 1.0, 1.0], rtol=1e-15)
+
+
 def test_depth_counted_from_the_rezeroing_point(specimen, tmp_path):
     """depth_from = "zero_force" (the default): the run goes on until the re-zeroed
     displacement reaches the depth, so the study's curve has all of its millimetres."""

@@ -162,6 +162,37 @@ def test_stress_scale_is_the_material_with_scaled_stress_parameters(name):
         assert diss[i] == pytest.approx(rd[0], rel=1e-6, abs=1e-12 * scale[i])
 
 
+@pytest.mark.parametrize("name", ["bone", "multi"])
+def test_strain_scale_stretches_the_curve_in_strain(name):
+    """With a strain scale r as well (update_range's ``strain``: the law sees r D), the
+    particle is the material with modulus s r E, flow stresses s sigma_i at total strains
+    eps_i / r, and plastic strain k / r where the law's state holds k (sigma(eps) = s
+    sigma_mat(r eps)); its dissipation is that material's. Checked against the NumPy
+    reference of that material; D comes back bit for bit."""
+    mod, params = CASES[name]
+    sig, D, W, dt, state = _batch(n=120, seed=6)
+    rng = np.random.default_rng(8)
+    scale = rng.uniform(0.05, 1.0, 120)
+    strain_scale = rng.uniform(0.3, 1.5, 120)
+    strain_scale[:10] = 1.0
+    idx = np.arange(120, dtype=np.int64)
+    s_app, st, D_in = sig * scale[:, None, None], state.copy(), D.copy()
+    diss = np.zeros(120)
+    mod.update_range(s_app, D, W, dt, st, mod.pack(params), idx, diss, scale, strain_scale)
+    assert np.array_equal(D, D_in)
+    eps, stress = params.curve_points
+    for i in (0, 11, 47, 119):
+        s_i, r_i = scale[i], strain_scale[i]
+        p_s = svm.SoftenedVonMisesParams.from_table(
+            np.asarray(eps) / r_i, np.asarray(stress) * s_i, youngs_modulus_mpa=params.youngs_modulus_mpa * s_i * r_i,
+            poisson_ratio=params.poisson_ratio, density_t_per_mm3=params.density_t_per_mm3)
+        rs, rst, rd = svm.stress_update_reference(sig[i:i + 1] * s_i, D[i:i + 1], W[i:i + 1], dt,
+                                                  state[i:i + 1] / r_i, p_s)
+        assert _rel(s_app[i:i + 1], rs, s_i) < 1e-8
+        assert st[i, 0] / r_i == pytest.approx(rst[0, 0], rel=1e-8, abs=1e-12)
+        assert diss[i] == pytest.approx(rd[0], rel=1e-6, abs=1e-12 * s_i)
+
+
 def test_update_range_rejects_a_scale_of_the_wrong_length():
     sig, D, W, dt, state = _batch(n=4)
     with pytest.raises(ValueError, match="scale"):

@@ -112,7 +112,7 @@ class CpuBackend:
         self.diss[:] = 0.0
         for b in self.m.materials:
             b.module.update_range(st.sig, self.D, self.W, dt, st.mat, b.packed, b.idx, self.diss,
-                                    self.m.stress_scale)
+                                    self.m.stress_scale, self.m.strain_scale)
 
     def stress_power(self, st: State) -> tuple[float, float]:
         pd = self._buf("pd", (self.m.n,), np.float64)

@@ -50,6 +50,7 @@ class CudaBackend:
         d = cuda.to_device
         self.mass = d(model.mass)
         self.stress_scale = d(np.ascontiguousarray(model.stress_scale, dtype=np.float64))
+        self.strain_scale = d(np.ascontiguousarray(model.strain_scale, dtype=np.float64))
         self.c_sound = d(model.c_sound)
         c = model.constraints
         self.fixed, self.roller, self.pres, self.pres_v = (d(c.fixed), d(c.roller), d(c.prescribed),
@@ -183,7 +184,7 @@ class CudaBackend:
         for module, packed, idx in self.mats:
             k.material_kernel(module)[k.blocks(idx.shape[0]), k.THREADS](self.sig, self.D, self.W, dt, self.mat,
                                                                          packed, idx, self.diss,
-                                                                         self.stress_scale)
+                                                                         self.stress_scale, self.strain_scale)
 
     def stress_power(self, st: State) -> tuple[float, float]:
         k = self.k

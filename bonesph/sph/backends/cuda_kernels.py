@@ -195,11 +195,11 @@ _MATERIAL_KERNELS: dict = {}
 _point = None
 
 
-def _material_kernel_src(sig, D, W, dt, state, p, idx, diss, scale):
+def _material_kernel_src(sig, D, W, dt, state, p, idx, diss, scale, strain):
     j = cuda.grid(1)
     if j < idx.shape[0]:
         i = idx[j]
-        diss[i] = _point(sig[i], D[i], W[i], dt, state[i], p, scale[i])
+        diss[i] = _point(sig[i], D[i], W[i], dt, state[i], p, scale[i], strain[i])
 
 
 def material_kernel(module):

@@ -13,7 +13,7 @@ of ``if material == ...``):
   starts with [E, nu, rho, lambda, G];
 - ``stress_update_point(sig, D, Wsp, dt, state, p) -> dissipation``: the physics at one
   particle, in place, compilable by ``numba.njit`` and as a CUDA device function;
-- ``compiled_point()`` and ``update_range(sig, D, Wsp, dt, state, p, idx, diss, scale=None)``: the
+- ``compiled_point()`` and ``update_range(sig, D, Wsp, dt, state, p, idx, diss, scale=None, strain=None)``: the
   numba versions, built (and cached on disk) on first use;
 - ``stress_update_reference(sig, D, Wsp, dt, state, params)``: a vectorised NumPy
   oracle.

@@ -20,16 +20,30 @@ _point = None
 _prange = range
 
 
-def _scaled_point_src(sig, D, Wsp, dt, state, p, s):
-    """The law on one particle of stress scale s (a partial-volume particle): ``sig``
-    holds its apparent stress s sigma; the law updates the tissue stress sigma and the
-    result is scaled back, dissipation too (MaterialLoops.update_range)."""
+def _scaled_point_src(sig, D, Wsp, dt, state, p, s, r):
+    """The law on one particle of stress scale s and strain scale r (a partial-volume
+    particle): ``sig`` holds its apparent stress s sigma; the law updates sigma under the
+    rate of deformation r D and the result is scaled back (MaterialLoops.update_range).
+    D is scaled in place and restored from the saved entries, so it leaves bit for bit
+    as it came (the stress power reads it next)."""
     if s != 1.0:
         inv = 1.0 / s
         for a in range(3):
             for b in range(3):
                 sig[a, b] *= inv
+    if r != 1.0:
+        d00, d01, d02 = D[0, 0], D[0, 1], D[0, 2]
+        d10, d11, d12 = D[1, 0], D[1, 1], D[1, 2]
+        d20, d21, d22 = D[2, 0], D[2, 1], D[2, 2]
+        for a in range(3):
+            for b in range(3):
+                D[a, b] *= r
     d = _point(sig, D, Wsp, dt, state, p)
+    if r != 1.0:
+        D[0, 0], D[0, 1], D[0, 2] = d00, d01, d02
+        D[1, 0], D[1, 1], D[1, 2] = d10, d11, d12
+        D[2, 0], D[2, 1], D[2, 2] = d20, d21, d22
+        d /= r
     if s != 1.0:
         for a in range(3):
             for b in range(3):
@@ -45,11 +59,11 @@ def scaled_point(point, name: str):
     return retarget(_scaled_point_src, name, name, _point=point)
 
 
-def _update_range_loop(sig, D, Wsp, dt, state, p, idx, diss, scale):
+def _update_range_loop(sig, D, Wsp, dt, state, p, idx, diss, scale, strain):
     total = 0.0
     for j in _prange(idx.shape[0]):
         i = idx[j]
-        d = _point(sig[i], D[i], Wsp[i], dt, state[i], p, scale[i])
+        d = _point(sig[i], D[i], Wsp[i], dt, state[i], p, scale[i], strain[i])
         diss[i] = d
         total += d
     return total
@@ -94,7 +108,7 @@ class MaterialLoops:
             self._loops[parallel] = numba.njit(parallel=parallel, cache=True)(fn)
         return self._loops[parallel]
 
-    def update_range(self, sig, D, Wsp, dt, state, p, idx, diss, scale=None) -> float:
+    def update_range(self, sig, D, Wsp, dt, state, p, idx, diss, scale=None, strain=None) -> float:
         """Apply the point function to the particles ``idx`` (in place).
 
         With ``scale`` (partial-volume particles, :mod:`bonesph.specimen.particles`), sig
@@ -103,6 +117,13 @@ class MaterialLoops:
         behaves as the material with every stress parameter (moduli, yield and residual
         stress) times s_i, strains (yield, fracture) unchanged. Exact for the laws here,
         each homogeneous of degree 1 in its stress parameters and stress.
+
+        With ``strain`` r_i as well, the law sees the rate of deformation r_i D_i: the
+        particle's uniaxial curve is the material's stretched by s_i in stress and by
+        1 / r_i in strain, sigma(eps) = s_i sigma_mat(r_i eps) (modulus s_i r_i E, flow
+        stresses s_i sigma_u, yield and fracture strains / r_i; the internal plastic
+        strain is r_i times the particle's), and its dissipation is s_i / r_i times the
+        law's. The spin is not scaled (a rotation is a rotation). r_i = 1: as before.
 
         Args:
             sig: stresses of all particles [MPa], shape (n, 3, 3), updated at idx.
@@ -116,6 +137,7 @@ class MaterialLoops:
             diss: output, per-particle dissipation of the step per unit volume
                 [MPa = mJ/mm^3], shape (n,); written at idx only (times s_i with a scale).
             scale: None, or the stress scale s_i > 0 of every particle, float64 shape (n,).
+            strain: None, or the strain scale r_i > 0 of every particle, float64 shape (n,).
 
         Returns:
             The sum of ``diss[idx]`` [MPa]; weight by particle volumes for an energy [mJ].
@@ -133,7 +155,11 @@ class MaterialLoops:
             scale = _ones(n)
         elif scale.shape != (n,):
             raise ValueError(f"scale must have shape ({n},), got {scale.shape}")
-        return self._loop(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss, scale)
+        if strain is None:
+            strain = _ones(n)
+        elif strain.shape != (n,):
+            raise ValueError(f"strain must have shape ({n},), got {strain.shape}")
+        return self._loop(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss, scale, strain)
 
 
 _ONES: dict = {}
