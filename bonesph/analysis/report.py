@@ -121,7 +121,7 @@ def write_report(folder: Path, res: dict, measured: ForceTable, predicted: Force
             grid, p05, med, p95 = curve_band(own)
             if len(own) > 1:
                 ax.fill_between(grid, p05, p95, color="C1", alpha=0.25, lw=0,
-                                label=f"5-95 % over {len(own)} seeds")
+                                label=f"5-95 % over {len(own)} cases")  # seeds, or variants of a study
             ax.plot(grid, med, color="C1", lw=1.8, label="predicted (median)" if len(own) > 1 else "predicted")
         for tab, style, label in ((measured, "o-", "measured"), (predicted, "s--", "predicted")):
             if own and tab is predicted:
@@ -190,17 +190,18 @@ Differences are predicted - measured. Statistics: Lin 1989/2000 (CCC, z-transfor
     with atomic_path(folder / "report.html") as tmp:
         tmp.write_text(page, encoding="utf-8")
     shot = screenshot(folder / "report.html", folder / "report.png",
-                      height=_page_height(len(curves or {}), len(maps or {})))
+                      height=_page_height(len(curves or {}), [len(m["maps"]) for m in (maps or {}).values()]))
     if shot is None:  # no browser: a screenshot of an earlier page would mislead
         (folder / "report.png").unlink(missing_ok=True)
     return folder / "report.html"
 
 
-def _page_height(n_curves: int, n_maps: int) -> int:
-    """A window tall enough for the whole page [px]: tables and two plots, the curves'
-    grid, one row of maps per specimen (headless screenshots take the window, not the
-    page)."""
-    return 2200 + 320 * max((n_curves + 2) // 3, 2) + 330 * n_maps
+def _page_height(n_curves: int, maps_per_specimen: list[int]) -> int:
+    """A window tall enough for the whole page [px] (headless screenshots take the window,
+    not the page): tables and two plots, the curves' grid, and per specimen its maps,
+    three to a row of about 720 px at the page's 72 em (measured in Chromium 150)."""
+    map_rows = sum((n + 2) // 3 for n in maps_per_specimen)
+    return 2300 + 320 * max((n_curves + 2) // 3, 2) + 720 * map_rows + 60 * len(maps_per_specimen)
 
 
 def screenshot(page: Path, png: Path, width: int = 1400, height: int = 3000, timeout_s: float = 120.0) -> Path | None:
