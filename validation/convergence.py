@@ -28,18 +28,14 @@ HERE = Path(__file__).resolve().parent
 
 def collect(study: Path) -> list[tuple[int, str, float, int, float, float]]:
     """(specimen, tip, spacing_mm, seed, displacement_mm, force_N) of every complete case."""
-    from bonesph.io.specimen_file import load_specimen
-
     rows = []
     for case in sorted((study / "cases").iterdir()):
         m = NAME.fullmatch(case.name)
         if not m or not (case / "summary.json").exists():
             continue
         s = json.loads((case / "summary.json").read_text())
-        if (case / "specimen.h5").exists():
-            spacing = float(load_specimen(case / "specimen.h5").spacing_mm[0])
-        else:  # a case committed without its particles (run.json, summary.json, the force log)
-            spacing = float(json.loads((case / "run.json").read_text())["derived"]["spacing_mm"])
+        # the run's record, so a case committed without its particle file reads the same
+        spacing = float(json.loads((case / "run.json").read_text())["derived"]["spacing_mm"])
         tip = "sharp" if s["tip"] == "cone" else "flat"
         for p in s["forces_at_mm"]:
             rows.append((int(m.group(1)), tip, round(spacing, 5), int(m.group(4)), float(p["displacement_mm"]),

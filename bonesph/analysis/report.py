@@ -212,7 +212,7 @@ def screenshot(page: Path, png: Path, width: int = 1400, height: int = 3000, tim
     hangs leaves a warning, never a failed report (the page itself is written first)."""
     if os.environ.get("BONESPH_NO_SCREENSHOT"):
         return None
-    exe = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
+    exe = next(filter(None, map(shutil.which, BROWSERS)), None)
     if exe is None:
         return None
     png = Path(png)

@@ -244,9 +244,10 @@ def gradient_body(i, x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_m
     x_j - x_i = -q. Folding m_j/rho_i into g once costs a third fewer operations than
     scaling both differences by it (the pass is bound by scalar floating-point work).
     M = -sum_j c q (x) q is symmetric for a radial kernel (g is parallel to q), so six
-    sums suffice: 15 accumulators fit the 16 vector registers of x86-64, where the 18 of
-    the full M spilled to the stack on every pair (measured: the pass 3x slower with the
-    correction than without).
+    sums suffice: 15 running sums with the velocity gradient's, against 18. Measured at
+    100k particles (benchmarks/loop_times.py): 10.6 -> 8.3 ms, 2.7x -> 2.1x the pass
+    without the correction; the likely reason, inferred from the timing and not read from
+    the assembly, is that 15 sums fit x86-64's 16 vector registers where 18 spilled.
     """
     l00 = l01 = l02 = l10 = l11 = l12 = l20 = l21 = l22 = 0.0 * v[i, 0]
     # the symmetric M accumulated in scalars (registers), written to Mt after the pass

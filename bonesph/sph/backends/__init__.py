@@ -40,7 +40,8 @@ __all__ = ["SERIAL_BELOW", "DEVICES", "cuda_available"]
 #: each parallel loop (tens of microseconds, up to a millisecond on a busy machine) costs
 #: more than it saves on small verification models.
 #: ``BONESPH_SERIAL_BELOW`` overrides it (0: always parallel; a huge number: always serial,
-#: which also skips compiling the parallel copies, as the test suite does).
+#: which also skips compiling the parallel copies; docs/architecture.md says why the test
+#: suite keeps the default).
 SERIAL_BELOW = int(_os.environ.get("BONESPH_SERIAL_BELOW", "4000"))
 
 #: The devices a stepper can run on.

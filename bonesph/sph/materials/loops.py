@@ -135,7 +135,7 @@ class MaterialLoops:
             idx: the particles of this material, int64 shape (m,), each in [0, n) (not
                 checked in the loop).
             diss: output, per-particle dissipation of the step per unit volume
-                [MPa = mJ/mm^3], shape (n,); written at idx only (times s_i with a scale).
+                [MPa = mJ/mm^3], shape (n,); written at idx only (times s_i / r_i with scales).
             scale: None, or the stress scale s_i > 0 of every particle, float64 shape (n,).
             strain: None, or the strain scale r_i > 0 of every particle, float64 shape (n,).
 
@@ -151,15 +151,17 @@ class MaterialLoops:
         if state.ndim != 2 or state.shape[0] != n or state.shape[1] < self.n_state or diss.shape != (n,):
             raise ValueError(f"state must be (n, >={self.n_state}) and diss (n,); got {state.shape}, "
                              f"{diss.shape}")
-        if scale is None:
-            scale = _ones(n)
-        elif scale.shape != (n,):
-            raise ValueError(f"scale must have shape ({n},), got {scale.shape}")
-        if strain is None:
-            strain = _ones(n)
-        elif strain.shape != (n,):
-            raise ValueError(f"strain must have shape ({n},), got {strain.shape}")
+        scale, strain = _per_particle(scale, n, "scale"), _per_particle(strain, n, "strain")
         return self._loop(idx.shape[0] >= SERIAL_BELOW)(sig, D, Wsp, dt, state, p, idx, diss, scale, strain)
+
+
+def _per_particle(a, n: int, name: str):
+    """``a`` checked to hold one value per particle, or n ones when it is None."""
+    if a is None:
+        return _ones(n)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    return a
 
 
 _ONES: dict = {}
