@@ -2,6 +2,7 @@
 (validation/convergence.toml) as ``convergence_forces.csv`` and a plot.
 
     python validation/convergence.py validation/convergence-study [--out validation/convergence_forces.csv]
+        [--case OTHER_STUDY/cases/specimen1-flat-seed0 ...]
 
 Reads every complete case ``specimen<N>-<tip>-pool<P>-seed<S>`` under cases/: the spacing
 from its specimen file, the force at every 1 mm after the 5 N re-zeroing from its
@@ -22,14 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-NAME = re.compile(r"specimen(\d+)-(\w+)-pool(\d+)-seed(\d+)")
+NAME = re.compile(r"specimen(\d+)-([a-z]+)(?:-pool(\d+))?-seed(\d+)")
 HERE = Path(__file__).resolve().parent
 
 
-def collect(study: Path) -> list[tuple[int, str, float, int, float, float]]:
-    """(specimen, tip, spacing_mm, seed, displacement_mm, force_N) of every complete case."""
+def collect(study: Path, extra: tuple[Path, ...] = ()) -> list[tuple[int, str, float, int, float, float]]:
+    """(specimen, tip, spacing_mm, seed, displacement_mm, force_N) of every complete case
+    of the study folder and of the ``extra`` case folders (a reference made elsewhere, for
+    example a prediction study's seed, named specimen<N>-<tip>-seed<S>)."""
     rows = []
-    for case in sorted((study / "cases").iterdir()):
+    for case in sorted((study / "cases").iterdir()) + list(extra):
         m = NAME.fullmatch(case.name)
         if not m or not (case / "summary.json").exists():
             continue
@@ -98,8 +101,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", type=Path)
     ap.add_argument("--out", type=Path, default=HERE / "convergence_forces.csv")
+    ap.add_argument("--case", type=Path, action="append", default=[],
+                    help="also this case folder (specimen<N>-<tip>[-pool<P>]-seed<S>, the spacing from its run.json)")
     a = ap.parse_args()
-    rows = collect(a.study)
+    rows = collect(a.study, tuple(a.case))
     if not rows:
         raise SystemExit(f"no complete specimen<N>-<tip>-pool<P>-seed<S> cases in {a.study / 'cases'}: run "
                          "bonesph study validation/convergence.toml --out that folder first")
