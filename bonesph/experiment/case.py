@@ -186,7 +186,8 @@ _BoneKeys = create_model(
     "_BoneKeys", __base__=_Section, __module__=__name__,
     model=(Literal["softened_von_mises", "elastic"], "softened_von_mises"),
     **_keys_of(SoftenedVonMisesParams, types={"curve": Optional[list[tuple[float, float]]]},
-               notes={"curve": "(total strain, stress MPa) from yield"}))
+               notes={"curve": "(total strain, stress MPa) from yield",
+                      "nonlocal_radius_mm": "softening by the plastic strain averaged over this radius (0: local)"}))
 
 
 class BoneSection(_BoneKeys):
@@ -209,6 +210,9 @@ class BoneSection(_BoneKeys):
             if self.curve is not None or self.model != "softened_von_mises":
                 raise ValueError("crack_band_mm scales the three-parameter softening (yield_stress_mpa, "
                                  "fracture_strain, residual_stress_mpa): give no curve, model softened_von_mises")
+        if self.nonlocal_radius_mm and self.model != "softened_von_mises":
+            raise ValueError("nonlocal_radius_mm regularises the softening of model softened_von_mises; an elastic "
+                             "bone does not soften: leave it out")
         _as_value_error(bone_params, self)
         return self
 
@@ -633,6 +637,8 @@ residual_stress_mpa = 1.0
 # curve = [[0.01667, 5.0], [0.2, 3.0], [0.5, 1.0]]  # any tabulated uniaxial curve from the yield point
 # crack_band_mm = 0.277     # softening objective: fracture_strain holds at this spacing, and a particle of
                             # spacing h softens over (fracture_strain - f_r/E) x 0.277 / h (Bazant & Oh 1983)
+# nonlocal_radius_mm = 0.25  # or: soften by the plastic strain averaged over this radius (<= 2h; Bazant &
+                            # Jirasek 2002), so a band cannot be thinner than about it at any spacing
 
 [materials.resin]           # epoxy putty (assumption: the study gives no properties)
 youngs_modulus_mpa = 2000.0

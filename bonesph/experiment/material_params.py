@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 __all__ = ["bone_params", "resin_params", "crack_band_fracture_strain"]
 
 
@@ -35,9 +37,10 @@ def bone_params(section, spacing_mm: float | None = None):
     if section.curve is not None:
         strain = [p[0] for p in section.curve]
         stress = [p[1] for p in section.curve]
-        return svm, svm.SoftenedVonMisesParams.from_table(
+        params = svm.SoftenedVonMisesParams.from_table(
             strain, stress, youngs_modulus_mpa=section.youngs_modulus_mpa, poisson_ratio=section.poisson_ratio,
             density_t_per_mm3=section.density_t_per_mm3)
+        return svm, dataclasses.replace(params, nonlocal_radius_mm=section.nonlocal_radius_mm)
     eps_f = section.fracture_strain
     band = section.crack_band_mm if spacing_mm is not None else None
     if band is not None:
@@ -47,7 +50,8 @@ def bone_params(section, spacing_mm: float | None = None):
         return svm, svm.SoftenedVonMisesParams(
             youngs_modulus_mpa=section.youngs_modulus_mpa, poisson_ratio=section.poisson_ratio,
             density_t_per_mm3=section.density_t_per_mm3, yield_stress_mpa=section.yield_stress_mpa,
-            fracture_strain=eps_f, residual_stress_mpa=section.residual_stress_mpa)
+            fracture_strain=eps_f, residual_stress_mpa=section.residual_stress_mpa,
+            nonlocal_radius_mm=section.nonlocal_radius_mm)
     except InputError as exc:
         if band is None:
             raise

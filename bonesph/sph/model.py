@@ -17,7 +17,8 @@ import numpy as np
 from bonesph.errors import InputError
 from bonesph.sph.settings import SolverSettings
 
-__all__ = ["MaterialBlock", "Loading", "Constraints", "Model", "State", "ENERGY_TERMS", "build_model"]
+__all__ = ["MaterialBlock", "Loading", "Constraints", "Model", "State", "ENERGY_TERMS", "build_model",
+           "nonlocal_radius"]
 
 #: Energy ledger entries [mJ], accumulated in float64 (see Solver.energy_balance).
 ENERGY_TERMS = (
@@ -50,6 +51,12 @@ class MaterialBlock:
     params: Any
     packed: np.ndarray
     idx: np.ndarray
+
+
+def nonlocal_radius(block: MaterialBlock) -> float:
+    """The radius R [mm] over which the block's softening reads the nonlocal plastic strain
+    (``nonlocal_radius_mm`` of its parameters; 0: local, and for materials without it)."""
+    return float(getattr(block.params, "nonlocal_radius_mm", 0.0) or 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -350,6 +357,13 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
                              "give each particle exactly one material")
         owner[idx] = k
         blocks.append(MaterialBlock(name=name, module=module, params=params, packed=module.pack(params), idx=idx))
+        radius = nonlocal_radius(blocks[-1])
+        if radius > 2.0 * h * (1.0 + 1e-12):
+            raise InputError(f"material {name!r}: nonlocal_radius_mm = {radius:g} reaches beyond the kernel support "
+                             f"2h = {2.0 * h:g} mm at this particle spacing ({spacing_mm:g} mm), so the neighbour "
+                             "lists cannot hold its average",
+                             f"give a nonlocal radius of at most {2.0 * h:g} mm (2 x h_factor x spacing), or a coarser "
+                             "spacing")
         n_state = max(n_state, int(module.N_STATE))
     if np.any(owner < 0):
         raise InputError(f"{int((owner < 0).sum())} particles have no material", "assign every particle a material")

@@ -16,6 +16,9 @@ Swift 2001; Monaghan 1989):
 - acceleration  a_i = sum_j m_j [sig_i C_i/rho_i^2 + sig_j C_j/rho_j^2 - Pi_ij I
   + f_ij^n (R_i + R_j)] . grad_i W_ij
 - XSPH  dv_i = eps sum_j m_j / rho_ij (v_j - v_i) W_ij
+- nonlocal plastic strain  kbar_i = sum_j a_ij V_j k_j / sum_j a_ij V_j over i and its
+  neighbours of the same material, a_ij = (1 - r_ij^2 / R^2)^2 for r_ij < R (the bell
+  weight of Bazant & Jirasek 2002, J Eng Mech 128:1119)
 
 A neighbour row stores, per pair, j, W_ij and the gradient factor F_ij = (dW/dr)/r, not
 the gradient itself: grad_i W_ij = F_ij (x_i - x_j) is formed in the pair loops from the
@@ -39,7 +42,8 @@ from bonesph.sph.retarget import device_function
 __all__ = ["cell_coords", "scan_neighbours", "count_body", "fill_body", "kernel_row", "fill_candidates_body", "pair_gradient",
            "store3x3", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "artificial_stress_body",
-           "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "finish_body", "catch_body", "contact_body"]
+           "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "finish_body", "catch_body", "contact_body",
+           "nonlocal_body", "nonlocal_swap_body"]
 
 
 @device_function
@@ -647,3 +651,42 @@ def contact_body(i, x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angl
     diss_out[i] = out9[7]
     flag_out[i] = flag
     torque_out[i] = out9[9]
+
+
+@device_function
+def nonlocal_body(i, x, rows, jlist, member, vol, mat, r2max, kbar):
+    """kbar[i]: the nonlocal accumulated plastic strain of particle i, the bell-weighted
+    average of mat[:, 0] over i and its neighbours j with member[j] != 0 (the same
+    material) closer than R (r2max = R^2): sum a_ij V_j k_j / sum a_ij V_j with
+    a_ij = (1 - r_ij^2 / R^2)^2 and a_ii = 1. The pair rows must reach R (R <= 2h)."""
+    # k_i + sum a V (k_j - k_i) / sum a V: the same average, and exactly k_i when no
+    # neighbour lies inside R (the local law bit for bit)
+    ki = mat[i, 0]
+    num = 0.0 * ki
+    den = vol[i]
+    for p in range(rows[i, 0], rows[i, 1]):
+        j = jlist[p]
+        if j != i and member[j] != 0:
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < r2max:
+                q = 1.0 - r2 / r2max
+                a = q * q * vol[j]
+                num += a * (mat[j, 0] - ki)
+                den += a
+    kbar[i] = ki + num / den
+
+
+@device_function
+def nonlocal_swap_body(i, mat, kbar, k_local, into):
+    """Around a material update driven by the nonlocal strain: into != 0 saves the local
+    k of particle i in k_local and puts kbar in its place (the law softens by kbar + dk);
+    into == 0 puts back the local k plus the step's increment, k_local + (mat - kbar)
+    (where kbar was the local k, the law's own result stays as it is)."""
+    if into != 0:
+        k_local[i] = mat[i, 0]
+        mat[i, 0] = kbar[i]
+    elif kbar[i] != k_local[i]:
+        mat[i, 0] = k_local[i] + (mat[i, 0] - kbar[i])

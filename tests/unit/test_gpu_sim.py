@@ -23,7 +23,10 @@ SCRIPT = textwrap.dedent('''
     from bonesph.sph.step import make_stepper
     from bonesph.verification.setups import lattice, quasi_static_settings, single_material_model
 
-    par = svm.SoftenedVonMisesParams()
+    radius = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0  # nonlocal softening
+    par = (svm.SoftenedVonMisesParams(nonlocal_radius_mm=radius, yield_stress_mpa=0.02, fracture_strain=0.01,
+                                      residual_stress_mpa=0.005)  # weak: it yields within the 12 steps
+           if radius else svm.SoftenedVonMisesParams())
     dx = 0.1
     x = lattice(5, 5, 4, dx)
     bottom = np.flatnonzero(x[:, 2] > 3 * dx)
@@ -46,22 +49,37 @@ SCRIPT = textwrap.dedent('''
     print("force", abs(gst.indenter_force_n - cpu.indenter_force_n) / abs(cpu.indenter_force_n))
     worst = max(rel(g.x, cpu.x), rel(g.v, cpu.v), rel(g.sig, cpu.sig), rel(g.rho, cpu.rho))
     e = max(abs(gst.energy[k] - cpu.energy[k]) / max(abs(cpu.energy["external_work"]), 1e-300) for k in cpu.energy)
-    print("WORST", worst, e, cpu.n_contact)
+    print("WORST", worst, e, cpu.n_contact, float(cpu.mat[:, 0].max()))
 ''')
 
 
 # second order in the simulator takes 35-80 s: in the slow set (-m slow); on a real GPU
 # both orders run in test_real_gpu_matches_cpu (benchmarks/gpu_check.sh)
 @pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])
-def test_cuda_simulator_matches_cpu(order):
+def _simulated(*args: str) -> tuple[float, float, int, float, str]:
+    """SCRIPT in the CUDA simulator: (worst state difference, worst energy difference,
+    particles in contact, largest plastic strain, stdout)."""
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
-    r = subprocess.run([sys.executable, "-c", SCRIPT, str(order)], capture_output=True, text=True, env=env,
-                       timeout=600)
+    r = subprocess.run([sys.executable, "-c", SCRIPT, *args], capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    worst, e, n_contact = r.stdout.split("WORST")[1].split()
-    assert int(n_contact) > 0, "the punch must touch the block for the contact kernel to be checked"
-    assert float(worst) < 1e-9, r.stdout
-    assert float(e) < 1e-9, r.stdout
+    worst, e, n_contact, k_max = r.stdout.split("WORST")[1].split()
+    return float(worst), float(e), int(n_contact), float(k_max), r.stdout
+
+
+def test_cuda_simulator_matches_cpu(order):
+    worst, e, n_contact, _, out = _simulated(str(order))
+    assert n_contact > 0, "the punch must touch the block for the contact kernel to be checked"
+    assert worst < 1e-9, out
+    assert e < 1e-9, out
+
+
+def test_cuda_simulator_matches_cpu_with_nonlocal_softening():
+    """The nonlocal average and its swap around the law (R = 0.15 mm: face and edge
+    neighbours) on the device against the CPU, on a punch that has made the bone yield."""
+    worst, e, _, k_max, out = _simulated("1", "0.15")
+    assert k_max > 0, "the bone must yield for the nonlocal path to be checked"
+    assert worst < 1e-9, out
+    assert e < 1e-9, out
 
 
 @pytest.mark.gpu
@@ -74,7 +92,7 @@ def test_real_gpu_matches_cpu(order):
         pytest.skip("no CUDA device")
     r = subprocess.run([sys.executable, "-c", SCRIPT, str(order)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    worst, e, _ = r.stdout.split("WORST")[1].split()
+    worst, e = r.stdout.split("WORST")[1].split()[:2]
     # on the device the pair sums run in another order: round-off grows over 12 steps
     assert float(worst) < 1e-9 and float(e) < 1e-9, r.stdout
 

@@ -16,7 +16,8 @@ method                      what it does (the stage of ``advance``)
 ``correction(st, pairs)``   the kernel correction alone (the rest state's forces)
 ``gradient(st, pairs)``     correction and velocity gradient L
 ``split(st, dt)``           D, W from L, density by continuity; the stress power before
-``update_materials(st, dt)``  each material's stress update on its own particles
+``update_materials(st, dt)``  each material's stress update on its own particles (a
+                            nonlocal softening reads this step's pairs)
 ``stress_power(st)``        the stress power after, and the plastic dissipation
 ``forces(st, pairs)``       a = div(sigma) + viscosity + artificial stress; their powers
 ``contact(st, dt)``         the indenter's contact forces: total, count, friction power
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import os as _os
 
-__all__ = ["SERIAL_BELOW", "DEVICES", "cuda_available"]
+__all__ = ["SERIAL_BELOW", "DEVICES", "cuda_available", "member_mask"]
 
 #: Below this many particles the CPU loops run on one thread: the start-up and join of
 #: each parallel loop (tens of microseconds, up to a millisecond on a busy machine) costs
@@ -56,3 +57,12 @@ def cuda_available() -> bool:
         return bool(cuda.is_available())
     except Exception:  # noqa: BLE001 - no CUDA toolkit, driver or numba-cuda
         return False
+
+
+def member_mask(n: int, idx):
+    """uint8 (n,): 1 on the particles idx (a material's, for its nonlocal average)."""
+    import numpy as np
+
+    mask = np.zeros(n, np.uint8)
+    mask[idx] = 1
+    return mask

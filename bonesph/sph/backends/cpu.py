@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonesph.sph.model import Model, State
+from bonesph.sph.backends import member_mask
+from bonesph.sph.model import Model, State, nonlocal_radius
 
 __all__ = ["CpuBackend"]
 
@@ -26,6 +27,9 @@ class CpuBackend:
         self.ws = workspace
         self.k = cpu_loops
         self.second_order = model.settings.second_order
+        #: per material block with a nonlocal radius: 1 on its particles (its average's neighbours)
+        self.members = {k: member_mask(model.n, b.idx) for k, b in enumerate(model.materials)
+                        if nonlocal_radius(b) > 0}
 
     # ------------------------------------------------------------------ memory
     def upload(self, st: State) -> None:
@@ -110,9 +114,19 @@ class CpuBackend:
     def update_materials(self, st: State, dt: float) -> None:
         self.diss = self._buf("diss", (self.m.n,), st.x.dtype)
         self.diss[:] = 0.0
-        for b in self.m.materials:
+        for k, b in enumerate(self.m.materials):
+            radius = nonlocal_radius(b)
+            if radius > 0:  # the law softens by the nonlocal strain (softened_von_mises docstring)
+                nl = self.ws.pairs or self.neighbours(st)
+                kbar = self._buf("kbar", (self.m.n,), st.mat.dtype)
+                k_local = self._buf("k_local", (self.m.n,), st.mat.dtype)
+                self.k.nonlocal_average(b.idx, st.x, nl.rows, nl.j, self.members[k], self.m.volume0, st.mat,
+                                        radius * radius, kbar)
+                self.k.nonlocal_swap(b.idx, st.mat, kbar, k_local, 1)
             b.module.update_range(st.sig, self.D, self.W, dt, st.mat, b.packed, b.idx, self.diss,
                                     self.m.stress_scale, self.m.strain_scale)
+            if radius > 0:
+                self.k.nonlocal_swap(b.idx, st.mat, kbar, k_local, 0)
 
     def stress_power(self, st: State) -> tuple[float, float]:
         pd = self._buf("pd", (self.m.n,), np.float64)

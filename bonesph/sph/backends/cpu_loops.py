@@ -419,3 +419,18 @@ def catch_ejecta(x, v, acc, mass, lo, hi, ke, held):
     """Stop particles outside [lo, hi] (catch_body)."""
     for i in nb.prange(x.shape[0]):
         dev.catch_body(i, x, v, acc, mass, lo, hi, ke, held)
+
+
+@_TwoWay
+def nonlocal_average(idx, x, rows, jlist, member, vol, mat, r2max, kbar):
+    """kbar[i] for the particles i of idx: the nonlocal plastic strain (nonlocal_body)."""
+    for t in nb.prange(idx.shape[0]):
+        dev.nonlocal_body(idx[t], x, rows, jlist, member, vol, mat, r2max, kbar)
+
+
+@_TwoWay
+def nonlocal_swap(idx, mat, kbar, k_local, into):
+    """The local k of idx out and kbar in (into != 0), or back with the step's increment
+    (nonlocal_swap_body)."""
+    for t in nb.prange(idx.shape[0]):
+        dev.nonlocal_swap_body(idx[t], mat, kbar, k_local, into)

@@ -3,7 +3,7 @@
 interface is listed in :mod:`bonesph.sph.backends`; the step that calls it is
 :func:`bonesph.sph.step.advance`, the same as on the CPU.
 
-Supported on the GPU: every material module, fixed / roller / prescribed-velocity sets,
+Supported on the GPU: every material module (nonlocal softening included), fixed / roller / prescribed-velocity sets,
 revolved indenters (flat, cone, any revolved profile), viscosity, artificial stress,
 damping, the kernel correction of either order. Not (yet): XSPH and general SDF
 indenters (they raise). Neighbour search: cell ids, counting and placement on the
@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonesph.sph.model import Model, State
+from bonesph.sph.backends import member_mask
+from bonesph.sph.model import Model, State, nonlocal_radius
 from bonesph.sph.solver import SolverError
 
 __all__ = ["CudaBackend"]
@@ -55,7 +56,12 @@ class CudaBackend:
         c = model.constraints
         self.fixed, self.roller, self.pres, self.pres_v = (d(c.fixed), d(c.roller), d(c.prescribed),
                                                            d(c.prescribed_velocity))
-        self.mats = [(b.module, d(np.ascontiguousarray(b.packed)), d(b.idx)) for b in model.materials]
+        self.mats = [(b.module, d(np.ascontiguousarray(b.packed)), d(b.idx), nonlocal_radius(b)) for b in model.materials]
+        if any(m[3] > 0 for m in self.mats):  # nonlocal softening: its neighbours, volumes and work arrays
+            self.members = {k: d(member_mask(n, b.idx)) for k, b in enumerate(model.materials)
+                            if nonlocal_radius(b) > 0}
+            self.volume0 = d(np.ascontiguousarray(model.volume0, dtype=np.float64))
+            self.kbar, self.k_local = cuda.device_array(n, state.mat.dtype), cuda.device_array(n, state.mat.dtype)
         self.params = d(model.indenter_params) if model.indenter_params is not None else None
         self.second_order = s.second_order
         self.upload(state)
@@ -156,7 +162,8 @@ class CudaBackend:
         k.k_fill[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, h,
                                 KERNEL_IDS[self.m.settings.kernel], True, rows, jlist, w, fw)
         self.last_pairs = npairs
-        return rows, jlist, w, fw
+        self.pairs = (rows, jlist, w, fw)
+        return self.pairs
 
     def correction(self, st: State, pairs) -> None:
         """The rest state's accelerations are computed on the CPU (make_stepper)."""
@@ -181,10 +188,17 @@ class CudaBackend:
 
     def update_materials(self, st: State, dt: float) -> None:
         k = self.k
-        for module, packed, idx in self.mats:
-            k.material_kernel(module)[k.blocks(idx.shape[0]), k.THREADS](self.sig, self.D, self.W, dt, self.mat,
-                                                                         packed, idx, self.diss,
-                                                                         self.stress_scale, self.strain_scale)
+        for b, (module, packed, idx, radius) in enumerate(self.mats):
+            grid = k.blocks(idx.shape[0])
+            if radius > 0:  # the law softens by the nonlocal strain (softened_von_mises docstring)
+                rows, jlist, _, _ = self.pairs
+                k.k_nonlocal[grid, k.THREADS](idx, self.x, rows, jlist, self.members[b], self.volume0, self.mat,
+                                              radius * radius, self.kbar)
+                k.k_nonlocal_swap[grid, k.THREADS](idx, self.mat, self.kbar, self.k_local, 1)
+            k.material_kernel(module)[grid, k.THREADS](self.sig, self.D, self.W, dt, self.mat, packed, idx, self.diss,
+                                                       self.stress_scale, self.strain_scale)
+            if radius > 0:
+                k.k_nonlocal_swap[grid, k.THREADS](idx, self.mat, self.kbar, self.k_local, 0)
 
     def stress_power(self, st: State) -> tuple[float, float]:
         k = self.k

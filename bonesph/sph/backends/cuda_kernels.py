@@ -181,6 +181,20 @@ def k_stress_power(sig, D, m, rho, diss, p1, pd):
 
 
 @cuda.jit
+def k_nonlocal(idx, x, rows, jlist, member, vol, mat, r2max, kbar):
+    t = cuda.grid(1)
+    if t < idx.shape[0]:
+        dev.nonlocal_body(idx[t], x, rows, jlist, member, vol, mat, r2max, kbar)
+
+
+@cuda.jit
+def k_nonlocal_swap(idx, mat, kbar, k_local, into):
+    t = cuda.grid(1)
+    if t < idx.shape[0]:
+        dev.nonlocal_swap_body(idx[t], mat, kbar, k_local, into)
+
+
+@cuda.jit
 def k_add_contact_damping(acc, f, mass, v, damping):
     i = cuda.grid(1)
     if i < acc.shape[0]:

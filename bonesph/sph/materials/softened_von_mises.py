@@ -40,6 +40,23 @@ Packed parameter vector (float64, see :func:`pack`), m = number of table points:
     p[6+m : 6+2m]    sigma_0 ... sigma_{m-1}          uniaxial flow stress [MPa]
 
 State per particle: ``state[0]`` = k (start at 0).
+
+Nonlocal softening (``nonlocal_radius_mm = R > 0``; off by default): a softening law
+written per particle localises into bands one particle wide, so the energy a band
+dissipates, and the force after the peak, fall with the particle spacing. With R the flow
+stress is read at the nonlocal strain instead of the particle's own,
+
+    sigma_u(kbar + dk),   kbar_i = sum_j a_ij V_j k_j / sum_j a_ij V_j,
+    a_ij = (1 - r_ij^2 / R^2)^2 for r_ij < R
+
+over i and its neighbours of the same material (the bell weight of Bazant & Jirasek 2002,
+J Eng Mech 128:1119; nonlocal plasticity in the sense of Stromberg & Ristinmaa 1996,
+Comput Methods Appl Mech Engrg 136:127), so a band cannot be thinner than about R
+whatever the spacing. The return above is unchanged: the step hands the law kbar as its
+k and adds the returned increment dk to the particle's own k (the solver's backends,
+``nonlocal_average`` / ``nonlocal_swap``); k stays the local strain in the state and in
+the output. The average runs over the SPH neighbour rows, so R <= 2h (the model refuses
+more). With R below the particle spacing no neighbour is inside R and the law is local.
 """
 
 from __future__ import annotations
@@ -70,6 +87,7 @@ __all__ = [
     "update_range",
     "stress_update_reference",
     "check_hardening_slopes",
+    "nonlocal_strain_reference",
 ]
 
 #: Internal variables per particle: [k], the accumulated equivalent plastic strain.
@@ -172,6 +190,8 @@ class SoftenedVonMisesParams(_IsotropicMixin):
         residual_stress_mpa: flow stress f_r beyond eps_f [MPa] (study: 1).
         curve: optional table of (total strain [-], uniaxial stress [MPa]) points,
             starting at the yield point (f_y / E, f_y), strain increasing.
+        nonlocal_radius_mm: R [mm] of the nonlocal softening (module docstring); 0 =
+            local (the study's law).
 
     Raises:
         InputError: for a non-positive modulus, density or yield stress, nu outside
@@ -187,8 +207,13 @@ class SoftenedVonMisesParams(_IsotropicMixin):
     fracture_strain: float = 0.5
     residual_stress_mpa: float = 1.0
     curve: tuple[tuple[float, float], ...] | None = None
+    nonlocal_radius_mm: float = 0.0
 
     def __post_init__(self) -> None:
+        r = self.nonlocal_radius_mm
+        if not (math.isfinite(r) and r >= 0):
+            raise InputError(f"{_OWNER}: nonlocal_radius_mm = {r!r} is not a length >= 0",
+                             "give the radius of the nonlocal softening in mm, or 0 for the local law")
         e = self.youngs_modulus_mpa
         check_elastic_constants(e, self.poisson_ratio, self.density_t_per_mm3, _OWNER)
         fy, ef, fr = self.yield_stress_mpa, self.fracture_strain, self.residual_stress_mpa
@@ -478,3 +503,33 @@ def stress_update_reference(sig, D, Wsp, dt, state, params: SoftenedVonMisesPara
     state_new[:, 0] = k + dk
     return new, state_new, qn * dk
 
+
+def nonlocal_strain_reference(x, kappa, volumes, radius_mm: float):
+    """Plain NumPy / SciPy version of the nonlocal strain (module docstring) for the test
+    oracle: every pair closer than R from a k-d tree (not the solver's neighbour rows),
+    kbar_i = sum_j a_ij V_j k_j / sum_j a_ij V_j with a_ij = (1 - r_ij^2 / R^2)^2, i
+    included (a_ii = 1).
+
+    Args:
+        x: positions [mm], shape (n, 3).
+        kappa: accumulated plastic strain k, shape (n,).
+        volumes: particle volumes [mm^3], shape (n,).
+        radius_mm: R > 0.
+
+    Returns:
+        kbar, shape (n,), float64.
+    """
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(x, dtype=np.float64)
+    kappa = np.asarray(kappa, dtype=np.float64)
+    vol = np.asarray(volumes, dtype=np.float64)
+    pairs = cKDTree(x).query_pairs(radius_mm, output_type="ndarray")
+    pairs = pairs[np.einsum("ij,ij->i", x[pairs[:, 0]] - x[pairs[:, 1]], x[pairs[:, 0]] - x[pairs[:, 1]])
+                  < radius_mm * radius_mm]
+    i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+    r2 = np.einsum("ij,ij->i", x[i] - x[j], x[i] - x[j])
+    a = (1.0 - r2 / radius_mm**2) ** 2 * vol[j]
+    num = vol * kappa + np.bincount(i, weights=a * kappa[j], minlength=x.shape[0])
+    den = vol + np.bincount(i, weights=a, minlength=x.shape[0])
+    return num / den
