@@ -292,6 +292,11 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if on.size:
         support["roller"] = on.astype(np.int64)
         support["roller_axes"] = axes[on]
+        if jacket == "wall" and case.specimen.wall_friction > 0:  # the side walls' friction, not the bottom's rollers
+            side = np.zeros(x.shape[0], bool)
+            for a in (0, 1):
+                side |= axes[:, a]
+            support["roller_friction"] = np.where(side[on], case.specimen.wall_friction, 0.0)
     gap = gap / float(axis[2])  # from here on along the implant's axis (the same for the study's +z)
     travel = gap + lo.depth_mm
     # depth counted from the re-zeroing point: the run goes on past gap + depth by the
@@ -326,7 +331,7 @@ def build_experiment(case: Case, specimen) -> Experiment:
         "travel_mm": travel, "max_travel_mm": max_travel, "depth_from": lo.depth_from, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
         "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
         "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),
-        "smoothing_length_mm": float(model.h), "jacket": jacket,
+        "smoothing_length_mm": float(model.h), "jacket": jacket, "wall_friction": float(case.specimen.wall_friction),
         "roller_particles": int(on.size),
         "loading_time_s": travel / speed + lo.ramp_mm / speed,
         "fill_rule": case.specimen.fill_rule,

@@ -40,7 +40,8 @@ __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "
 
 #: What a run reads of a specimen section besides the specimen itself when the specimen
 #: is a file (the pooling is in the file): the jacket and the fill rule.
-RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "resin_bottom", "fill_rule", "partial_exponent", "partial_strength_ratio")
+RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "wall_friction", "resin_bottom", "fill_rule", "partial_exponent",
+                     "partial_strength_ratio")
 #: The fill fraction of each fill rule when the case gives none (specimen.fill_fraction).
 DEFAULT_FILL_FRACTION = {"study": 0.5, "partial": 0.2}
 #: the study's specimen table (packaged: bonesph/data/kulper2017_specimens.csv, the
@@ -141,6 +142,8 @@ class SpecimenSection(_Section):
         "particles", description="resin as particles (the study), as a rigid frictionless confining wall on the "
                                  "four sides (a model reduction: no resin particles), as a rigid wall the bone's "
                                  "face layer is glued to (bonded: held still), or none (free sides)")
+    wall_friction: float = Field(0.0, description="jacket = 'wall': Coulomb friction coefficient between the "
+                                                   "bone's face layer and the wall (0: frictionless)")
 
     @property
     def fill(self) -> float:
@@ -179,6 +182,11 @@ class SpecimenSection(_Section):
             raise ValueError("partial_strength_ratio applies to fill_rule = 'partial' only")
         if self.resin_mm < 0:
             raise ValueError(f"resin_mm = {self.resin_mm} must be >= 0")
+        if not (math.isfinite(self.wall_friction) and self.wall_friction >= 0):
+            raise ValueError(f"wall_friction = {self.wall_friction} must be a friction coefficient >= 0")
+        if self.wall_friction > 0 and self.jacket != "wall":
+            raise ValueError(f"wall_friction acts on the rigid wall (jacket = 'wall'), not on jacket = "
+                             f"'{self.jacket}': set jacket = 'wall' or leave wall_friction out")
         return self
 
 
@@ -620,6 +628,7 @@ resin_bottom = false
 jacket = "particles"        # "particles" (the study), "wall" (rigid frictionless confinement, no resin
                             # particles: a model reduction), "bonded" (a rigid jacket the face layer is glued
                             # to), "none" (free sides)
+# wall_friction = 0.0       # jacket = "wall": Coulomb friction between the face layer and the wall
 # For a scan instead:
 # source = "scan"
 # path = "scan.nrrd"        # NRRD, NIfTI, MHD, DICOM folder, TIFF, SkyScan folder, .mat, .npy

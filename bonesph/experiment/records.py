@@ -23,7 +23,7 @@ import numpy as np
 
 from bonesph.errors import InputError
 from bonesph.io.atomic import atomic_path
-from bonesph.sph.model import State
+from bonesph.sph.model import ENERGY_TERMS, State
 
 __all__ = ["FORCE_COLUMNS", "ForceLog", "read_force_log", "RunProgress", "FrameEntry", "SnapshotEntry",
            "save_checkpoint", "load_checkpoint"]
@@ -255,7 +255,8 @@ def load_checkpoint(path: Path) -> tuple[State, RunProgress]:
                 kw[k] = int(v) if k in ("step", "n_contact", "indenter_segment") else float(v)
             for k in _STATE_VECTORS:
                 kw[k] = np.asarray(g.attrs[k], dtype=np.float64) if k in g.attrs else np.zeros(3)
-            kw["energy"] = json.loads(g.attrs["energy"])
+            # a checkpoint from before a ledger term was added: that term is 0 so far
+            kw["energy"] = {**{k: 0.0 for k in ENERGY_TERMS}, **json.loads(g.attrs["energy"])}
             text = h.attrs["progress"]
     except OSError as exc:
         raise InputError(f"cannot read the checkpoint {path}: {exc}", "start the run again in a new folder") from None

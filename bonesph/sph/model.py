@@ -30,6 +30,7 @@ ENERGY_TERMS = (
     "damping_dissipation",  # mass-proportional damping
     "contact_work",         # work of the contact forces on the particles
     "friction_dissipation",  # tangential contact forces x slip
+    "wall_friction_dissipation",  # Coulomb friction of particles on rollers (Loading.roller_friction)
     "external_work",        # work of the indenter (F . v_indenter) and of prescribed BCs
 )
 
@@ -80,6 +81,8 @@ class Loading:
         roller: indices of particles with some velocity components held at zero
             (rollers, symmetry planes, lateral confinement), int64.
         roller_axes: which components, bool shape (len(roller), 3) or (3,).
+        roller_friction: Coulomb coefficient between the rollers and their walls, one
+            value or shape (len(roller),); 0: frictionless (the kick, kick_body).
         segments: the indenter's motion in phases (:mod:`bonesph.sph.motion`); empty:
             the one segment of the speed, ramp and stop above (:meth:`motion`).
     """
@@ -97,6 +100,7 @@ class Loading:
     prescribed_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     roller: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     roller_axes: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    roller_friction: Any = 0.0
     segments: tuple = ()
 
     def motion(self) -> tuple:
@@ -133,12 +137,15 @@ class Constraints:
         roller: 1 where that velocity component is held at 0, int8 (n, 3).
         prescribed: 1 where the velocity is prescribed, int8 (n,).
         prescribed_velocity: that velocity [mm/s], (n, 3) (0 elsewhere).
+        wall_mu: the wall friction coefficient of each roller particle, float64 (n,)
+            (0 elsewhere).
     """
 
     fixed: np.ndarray
     roller: np.ndarray
     prescribed: np.ndarray
     prescribed_velocity: np.ndarray
+    wall_mu: np.ndarray
 
     @classmethod
     def of(cls, lo: Loading, n: int) -> "Constraints":
@@ -146,14 +153,20 @@ class Constraints:
         fixed = np.zeros(n, np.int8)
         fixed[lo.fixed] = 1
         roller = np.zeros((n, 3), np.int8)
+        wall_mu = np.zeros(n)
         if lo.roller.size:
             roller[lo.roller] = np.broadcast_to(lo.roller_axes, (lo.roller.size, 3))
+            mu = np.broadcast_to(np.asarray(lo.roller_friction, dtype=np.float64), (lo.roller.size,))
+            if not np.all(np.isfinite(mu) & (mu >= 0)):
+                raise InputError("the rollers' friction coefficient must be >= 0",
+                                 "give roller_friction as one coefficient or one per roller particle")
+            wall_mu[lo.roller] = mu
         pres = np.zeros(n, np.int8)
         pres_v = np.zeros((n, 3))
         if lo.prescribed.size:
             pres[lo.prescribed] = 1
             pres_v[lo.prescribed] = lo.prescribed_velocity
-        return cls(fixed, roller, pres, pres_v)
+        return cls(fixed, roller, pres, pres_v, wall_mu)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

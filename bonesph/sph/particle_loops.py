@@ -532,24 +532,50 @@ def stress_power_body(i, sig, D, m, rho, diss, p1, pd):
 
 
 @device_function
-def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts,
-              f_pres):
+def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, wall_mu,
+              e_parts, f_pres):
     """Leapfrog kick of particle i with its kinematic constraints (fixed, roller
     components, prescribed velocity), and the work of the forces of a^n over the step
     with the mean velocity vbar = (v_old + v_new)/2, into e_parts[:, i]:
     (contact work rate, damping dissipation rate, kinetic energy, indenter work rate,
-    prescribed-velocity work rate; the indenter moves at (ivx, ivy, ivz)). f_pres[i] is the force holding a prescribed velocity,
-    m (v_p - v_free)/dt [N]."""
+    prescribed-velocity work rate, wall friction dissipation rate; the indenter moves at
+    (ivx, ivy, ivz)). f_pres[i] is the force holding a prescribed velocity,
+    m (v_p - v_free)/dt [N].
+
+    Wall friction (wall_mu[i] = mu > 0, a particle on rollers): the held components'
+    reaction m |a_n| presses it on the wall (either way: the wall holds both), and Coulomb
+    friction takes up to mu m |a_n| of the free tangential momentum change per unit time:
+    the tangential velocity v_t = v_old,t + dt a_t stops if |v_t| <= mu |a_n| dt (stick),
+    else shrinks by mu |a_n| dt along itself (slip)."""
+    keep = 1.0 + 0.0 * dt
+    mu = wall_mu[i]
+    if mu > 0 and fixed[i] == 0 and pres_flag[i] == 0:
+        an2 = 0.0 * dt
+        vt2 = 0.0 * dt
+        for a in range(3):
+            if roller[i, a] != 0:
+                an2 += acc[i, a] * acc[i, a]
+            else:
+                vf = v[i, a] + dt * acc[i, a]
+                vt2 += vf * vf
+        dv = mu * math.sqrt(an2) * dt
+        vt = math.sqrt(vt2)
+        keep = 0.0 * dt if vt <= dv else 1.0 - dv / vt
     e0 = 0.0 * dt
     e1 = 0.0 * dt
     e2 = 0.0 * dt
     e4 = 0.0 * dt
+    e5 = 0.0 * dt
     for a in range(3):
         vo = v[i, a]
         vn = vo + dt * acc[i, a]
         fr = 0.0 * dt
         if fixed[i] != 0 or roller[i, a] != 0:
             vn = 0.0 * vo
+        elif keep != 1.0:
+            vf = vn
+            vn = keep * vf
+            e5 += mass[i] * (vf - vn) / dt * 0.5 * (vo + vn)  # the friction force times vbar
         if pres_flag[i] != 0:
             fr = mass[i] * (pres_v[i, a] - vn) / dt
             vn = pres_v[i, a]
@@ -565,6 +591,7 @@ def kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, 
     e_parts[2, i] = e2
     e_parts[3, i] = f_contact[i, 0] * ivx + f_contact[i, 1] * ivy + f_contact[i, 2] * ivz
     e_parts[4, i] = e4
+    e_parts[5, i] = e5
 
 
 @device_function

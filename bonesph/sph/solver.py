@@ -56,8 +56,9 @@ def book_kick(model: Model, state: State, parts, dt: float, prescribed_force) ->
     the force holding the prescribed velocities (shared by the CPU and GPU paths).
 
     Args:
-        parts: the five sums (contact work rate, damping dissipation rate, kinetic
-            energy, indenter work rate, prescribed work rate).
+        parts: the six sums (contact work rate, damping dissipation rate, kinetic
+            energy, indenter work rate, prescribed work rate, wall friction dissipation
+            rate).
         prescribed_force: callable returning the (n, 3) per-particle holding forces
             (only called when there are prescribed particles).
     """
@@ -68,6 +69,7 @@ def book_kick(model: Model, state: State, parts, dt: float, prescribed_force) ->
         # the indenter's work on the particles: (sum of contact forces) . v_indenter
         e["external_work"] += float(parts[3]) * dt
     e["damping_dissipation"] += float(parts[1]) * dt
+    e["wall_friction_dissipation"] += float(parts[5]) * dt
     e["kinetic"] = float(parts[2])
     if lo.prescribed.size:
         e["external_work"] += float(parts[4]) * dt
@@ -97,7 +99,7 @@ def energy_balance(state: State) -> dict:
     """The ledger with the balance error.
 
     error = external_work - (kinetic + internal + viscous + damping + friction
-            + penalty) + artificial_stress_work, with penalty = contact_work
+            + wall friction + penalty) + artificial_stress_work, with penalty = contact_work
             reconciliation: the contact work on the particles minus the indenter's work
             is the energy stored in the penalty springs plus friction.
 
@@ -108,7 +110,8 @@ def energy_balance(state: State) -> dict:
     e = dict(state.energy)
     penalty = e["external_work"] - e["contact_work"] - e["friction_dissipation"]
     stored = (e["kinetic"] + e["internal"] + e["viscous_dissipation"] + e["damping_dissipation"]
-              + e["friction_dissipation"] + penalty - e["artificial_stress_work"])
+              + e["friction_dissipation"] + e["wall_friction_dissipation"] + penalty
+              - e["artificial_stress_work"])
     err = e["external_work"] - stored
     e["penalty_energy"] = penalty
     e["elastic_energy"] = e["internal"] - e["plastic_dissipation"]

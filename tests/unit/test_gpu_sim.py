@@ -31,8 +31,12 @@ SCRIPT = textwrap.dedent('''
     x = lattice(5, 5, 4, dx)
     bottom = np.flatnonzero(x[:, 2] > 3 * dx)
     punch = Indenter.flat(diameter_mm=0.3, centre_xy=(0.25, 0.25), tip_z=0.0)
+    walls = {}
+    if radius:  # and the x faces on rollers with wall friction (kick_body's Coulomb wall)
+        side = np.flatnonzero(((x[:, 0] < dx) | (x[:, 0] > 4 * dx)) & (x[:, 2] < 3 * dx))
+        walls = dict(roller=side, roller_axes=np.array([True, False, False]), roller_friction=0.4)
     lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
-                 contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom)
+                 contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom, **walls)
     model = single_material_model(x, dx, svm, par, loading=lo,
                                   settings=quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5,
                                                                  correction_order=int(sys.argv[1])))
@@ -53,9 +57,6 @@ SCRIPT = textwrap.dedent('''
 ''')
 
 
-# second order in the simulator takes 35-80 s: in the slow set (-m slow); on a real GPU
-# both orders run in test_real_gpu_matches_cpu (benchmarks/gpu_check.sh)
-@pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])
 def _simulated(*args: str) -> tuple[float, float, int, float, str]:
     """SCRIPT in the CUDA simulator: (worst state difference, worst energy difference,
     particles in contact, largest plastic strain, stdout)."""
@@ -66,6 +67,9 @@ def _simulated(*args: str) -> tuple[float, float, int, float, str]:
     return float(worst), float(e), int(n_contact), float(k_max), r.stdout
 
 
+# second order in the simulator takes 35-80 s: in the slow set (-m slow); on a real GPU
+# both orders run in test_real_gpu_matches_cpu (benchmarks/gpu_check.sh)
+@pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_cuda_simulator_matches_cpu(order):
     worst, e, n_contact, _, out = _simulated(str(order))
     assert n_contact > 0, "the punch must touch the block for the contact kernel to be checked"
@@ -75,7 +79,8 @@ def test_cuda_simulator_matches_cpu(order):
 
 def test_cuda_simulator_matches_cpu_with_nonlocal_softening():
     """The nonlocal average and its swap around the law (R = 0.15 mm: face and edge
-    neighbours) on the device against the CPU, on a punch that has made the bone yield."""
+    neighbours), and side walls with friction, on the device against the CPU, on a punch
+    that has made the bone yield."""
     worst, e, _, k_max, out = _simulated("1", "0.15")
     assert k_max > 0, "the bone must yield for the nonlocal path to be checked"
     assert worst < 1e-9, out

@@ -49,11 +49,11 @@ class CpuBackend:
         m = self.m
         c = m.constraints
         n = m.n
-        e_parts = self._buf("e_parts", (5, n), np.float64)
+        e_parts = self._buf("e_parts", (6, n), np.float64)
         self.f_pres = self._buf("f_pres", (n, 3), np.float64)
         iv = st.indenter_velocity_mm_s
         self.k.kick(st.v, st.acc, dt, m.mass, c.fixed, c.roller, c.prescribed, c.prescribed_velocity, st.f_contact,
-                    iv[0], iv[1], iv[2], m.settings.damping_per_s, e_parts, self.f_pres)
+                    iv[0], iv[1], iv[2], m.settings.damping_per_s, c.wall_mu, e_parts, self.f_pres)
         return e_parts.sum(axis=1)
 
     def prescribed_force(self) -> np.ndarray:

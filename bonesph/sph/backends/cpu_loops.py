@@ -393,11 +393,12 @@ def stress_power(sig, D, m, rho, diss, p1, pd):
 
 
 @_TwoWay
-def kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts, f_pres):
-    """Leapfrog kick with constraints and the per-particle energy parts (kick_body)."""
+def kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, wall_mu, e_parts,
+         f_pres):
+    """Leapfrog kick with constraints (wall friction included) and the per-particle energy parts (kick_body)."""
     for i in nb.prange(v.shape[0]):
         dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping,
-                      e_parts, f_pres)
+                      wall_mu, e_parts, f_pres)
 
 
 @_TwoWay

@@ -56,6 +56,7 @@ class CudaBackend:
         c = model.constraints
         self.fixed, self.roller, self.pres, self.pres_v = (d(c.fixed), d(c.roller), d(c.prescribed),
                                                            d(c.prescribed_velocity))
+        self.wall_mu = d(c.wall_mu)
         self.mats = [(b.module, d(np.ascontiguousarray(b.packed)), d(b.idx), nonlocal_radius(b)) for b in model.materials]
         if any(m[3] > 0 for m in self.mats):  # nonlocal softening: its neighbours, volumes and work arrays
             self.members = {k: d(member_mask(n, b.idx)) for k, b in enumerate(model.materials)
@@ -72,7 +73,7 @@ class CudaBackend:
         width = 9 if self.second_order else 3
         self.C, self.B = cuda.device_array((n, 3, width)), cuda.device_array((n, 3, width))
         self.active = cuda.device_array(n)
-        self.e_parts = cuda.device_array((5, n))
+        self.e_parts = cuda.device_array((6, n))
         self.f_pres = cuda.device_array((n, 3))
         self.p0, self.p1, self.pd = cuda.device_array(n), cuda.device_array(n), cuda.device_array(n)
         self.diss = cuda.to_device(np.zeros(n))
@@ -115,9 +116,9 @@ class CudaBackend:
         k, s = self.k, self.m.settings
         k.k_kick[self._bl(), k.THREADS](self.v, self.acc, dt, self.mass, self.fixed, self.roller, self.pres,
                                         self.pres_v, self.f_contact, *(float(c) for c in st.indenter_velocity_mm_s),
-                                        s.damping_per_s,
+                                        s.damping_per_s, self.wall_mu,
                                         self.e_parts, self.f_pres)
-        return [k.device_sum(self.e_parts[r]) for r in range(5)]
+        return [k.device_sum(self.e_parts[r]) for r in range(6)]
 
     def prescribed_force(self) -> np.ndarray:
         return self.f_pres.copy_to_host()

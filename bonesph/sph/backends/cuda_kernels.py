@@ -145,11 +145,12 @@ def k_contact(x, v, acc, mass, dt, ivx, ivy, ivz, lx, ly, lz, offset, angle, ome
 
 
 @cuda.jit
-def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, e_parts, f_pres):
+def k_kick(v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping, wall_mu, e_parts,
+             f_pres):
     i = cuda.grid(1)
     if i < v.shape[0]:
         dev.kick_body(i, v, acc, dt, mass, fixed, roller, pres_flag, pres_v, f_contact, ivx, ivy, ivz, damping,
-                      e_parts, f_pres)
+                      wall_mu, e_parts, f_pres)
 
 
 @cuda.jit
