@@ -84,14 +84,14 @@ def plot(med: dict, path: Path, source: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(med), figsize=(5.5 * len(med), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(med), figsize=(max(5.5 * len(med), 7.5), 4.4), squeeze=False)
     for ax, ((spec, tip), by_h) in zip(axes[0], sorted(med.items())):
         for h in sorted(by_h):
             d = sorted(by_h[h])
             ax.plot(d, [by_h[h][x] for x in d], "o-", ms=3, label=f"{h:.3f} mm particles")
         ax.set(title=f"specimen {spec}, {tip} tip", xlabel="displacement after 5 N [mm]", ylabel="force [N]")
         ax.legend(fontsize=8)
-    fig.suptitle(f"Resolution objectivity: one parameter set at three particle spacings ({source})")
+    fig.suptitle(f"Resolution objectivity: one parameter set at three particle spacings\n({source})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
