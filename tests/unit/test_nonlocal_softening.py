@@ -112,12 +112,15 @@ def test_a_radius_below_the_spacing_is_the_local_law_bit_for_bit():
     # particle that never reached yield keeps k = 0 even next to yielded ones
     assert spread.mat[:, 0].min() >= 0.0
     # the ledger closes as for the local law: the law's plastic work is booked from the
-    # returned increment at the flow stress of kbar + dk (solver.energy_balance)
-    from bonesph.sph.solver import energy_balance
+    # returned increment at the flow stress of kbar + dk. The platen's work = kinetic +
+    # internal + viscous (no indenter, no damping), to the leapfrog's booking error
+    def error(st):
+        g = st.energy
+        stored = g["kinetic"] + g["internal"] + g["viscous_dissipation"]
+        return abs(g["external_work"] - stored) / g["external_work"]
 
-    err_local = abs(energy_balance(local)["balance_error_rel"])
-    err_nonlocal = abs(energy_balance(spread)["balance_error_rel"])
-    assert err_nonlocal < max(2.0 * err_local, 1e-3), (err_local, err_nonlocal)
+    assert error(local) < 0.01  # measured 0.1 %
+    assert error(spread) < max(2.0 * error(local), 1e-3), (error(local), error(spread))
 
 
 def test_a_radius_beyond_the_kernel_support_and_a_negative_one_are_refused():
