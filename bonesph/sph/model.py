@@ -426,4 +426,8 @@ def _renumber_loading(lo: Loading, rank: np.ndarray) -> Loading:
     fixed, _ = remap(lo.fixed)
     pres, pvel = remap(lo.prescribed, lo.prescribed_velocity)
     rol, raxes = remap(lo.roller, lo.roller_axes)
-    return replace(lo, fixed=fixed, prescribed=pres, prescribed_velocity=pvel, roller=rol, roller_axes=raxes)
+    rmu = np.asarray(lo.roller_friction, dtype=np.float64)
+    if rmu.ndim == 1 and rmu.size == lo.roller.size:  # one coefficient per roller: in the rollers' new order
+        rmu = rmu[np.argsort(rank[np.asarray(lo.roller, dtype=np.int64)])]
+    return replace(lo, fixed=fixed, prescribed=pres, prescribed_velocity=pvel, roller=rol, roller_axes=raxes,
+                   roller_friction=rmu)

@@ -91,3 +91,24 @@ def test_wall_friction_is_a_key_of_the_wall_jacket_only():
         SpecimenSection(source="synthetic", bv_tv=0.2, tb_th_mm=0.2, tb_sp_mm=0.5, jacket="bonded", wall_friction=0.3)
     with pytest.raises(ValueError, match="wall_friction = -0.1"):
         SpecimenSection(source="synthetic", bv_tv=0.2, tb_th_mm=0.2, tb_sp_mm=0.5, jacket="wall", wall_friction=-0.1)
+
+
+def test_per_roller_friction_follows_its_particle_through_the_models_reordering():
+    """build_model sorts the particles into cells; a coefficient given per roller must
+    stay on its own particle (as the roller's axes do)."""
+    from bonesph.sph.materials import elastic
+    from bonesph.sph.model import Loading
+    from bonesph.sph.settings import SolverSettings
+    from bonesph.verification.setups import lattice, single_material_model
+
+    x = lattice(6, 6, 6, 0.1)
+    rng = np.random.default_rng(1)
+    x = x[rng.permutation(x.shape[0])]  # an input order the model will change
+    roller = np.flatnonzero((x[:, 0] < 0.1) | (x[:, 2] > 0.5))
+    mu = np.where(x[roller, 0] < 0.1, 0.3, 0.0)  # the x = 0 face rough, the top's rollers smooth
+    lo = Loading(roller=roller, roller_axes=np.array([True, False, True]), roller_friction=mu)
+    par = elastic.ElasticParams(youngs_modulus_mpa=300, poisson_ratio=0.3, density_t_per_mm3=1.9e-9)
+    model = single_material_model(x, 0.1, elastic, par, loading=lo, settings=SolverSettings())
+    want = np.zeros(x.shape[0])
+    want[roller] = mu
+    assert np.array_equal(model.constraints.wall_mu, want[model.original_index])
