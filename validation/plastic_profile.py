@@ -56,10 +56,9 @@ def profile(case: Path, snapshot: int, bins: list[float], over: float) -> tuple[
 def energy_shares(case: Path, at_mm: list[float]) -> list[tuple[float, float, float, float]]:
     """At each displacement past the 5 N re-zeroing: (external work [mJ], plastic, viscous,
     kinetic shares of it) from force_displacement.csv."""
-    f = case / "force_displacement.csv"
-    names = f.open().readline().strip().split(",")
-    a = np.genfromtxt(f, delimiter=",", skip_header=1)
-    col = {n: a[:, k] for k, n in enumerate(names)}
+    from bonesph.experiment.records import read_force_log
+
+    col = read_force_log(case / "force_displacement.csv")
     zero = col["displacement_mm"][np.argmax(col["force_N"] >= 5.0)]
     d = col["displacement_mm"] - zero
     out = []

@@ -293,10 +293,7 @@ def build_experiment(case: Case, specimen) -> Experiment:
         support["roller"] = on.astype(np.int64)
         support["roller_axes"] = axes[on]
         if jacket == "wall" and case.specimen.wall_friction > 0:  # the side walls' friction, not the bottom's rollers
-            side = np.zeros(x.shape[0], bool)
-            for a in (0, 1):
-                side |= axes[:, a]
-            support["roller_friction"] = np.where(side[on], case.specimen.wall_friction, 0.0)
+            support["roller_friction"] = np.where(axes[on, :2].any(axis=1), case.specimen.wall_friction, 0.0)
     gap = gap / float(axis[2])  # from here on along the implant's axis (the same for the study's +z)
     travel = gap + lo.depth_mm
     # depth counted from the re-zeroing point: the run goes on past gap + depth by the
