@@ -256,7 +256,10 @@ def load_checkpoint(path: Path) -> tuple[State, RunProgress]:
             for k in _STATE_VECTORS:
                 kw[k] = np.asarray(g.attrs[k], dtype=np.float64) if k in g.attrs else np.zeros(3)
             # a checkpoint from before a ledger term was added: that term is 0 so far
-            kw["energy"] = {**{k: 0.0 for k in ENERGY_TERMS}, **json.loads(g.attrs["energy"])}
+            saved = json.loads(g.attrs["energy"])
+            kw["energy"] = {**{k: 0.0 for k in ENERGY_TERMS}, **saved}
+            if "indenter_work" not in saved:  # before it was split off: all external work was the indenter's
+                kw["energy"]["indenter_work"] = float(saved.get("external_work", 0.0))
             text = h.attrs["progress"]
     except OSError as exc:
         raise InputError(f"cannot read the checkpoint {path}: {exc}", "start the run again in a new folder") from None

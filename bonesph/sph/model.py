@@ -32,6 +32,7 @@ ENERGY_TERMS = (
     "friction_dissipation",  # tangential contact forces x slip
     "wall_friction_dissipation",  # Coulomb friction of particles on rollers (Loading.roller_friction)
     "external_work",        # work of the indenter (F . v_indenter) and of prescribed BCs
+    "indenter_work",        # the indenter's share of external_work (the penalty springs' reconciliation)
 )
 
 

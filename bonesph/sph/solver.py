@@ -68,6 +68,7 @@ def book_kick(model: Model, state: State, parts, dt: float, prescribed_force) ->
         e["contact_work"] += float(parts[0]) * dt
         # the indenter's work on the particles: (sum of contact forces) . v_indenter
         e["external_work"] += float(parts[3]) * dt
+        e["indenter_work"] += float(parts[3]) * dt
     e["damping_dissipation"] += float(parts[1]) * dt
     e["wall_friction_dissipation"] += float(parts[5]) * dt
     e["kinetic"] = float(parts[2])
@@ -99,16 +100,17 @@ def energy_balance(state: State) -> dict:
     """The ledger with the balance error.
 
     error = external_work - (kinetic + internal + viscous + damping + friction
-            + wall friction + penalty) + artificial_stress_work, with penalty = contact_work
-            reconciliation: the contact work on the particles minus the indenter's work
-            is the energy stored in the penalty springs plus friction.
+            + wall friction + penalty) + artificial_stress_work, with penalty the
+            contact reconciliation: the indenter's work minus the contact work on the
+            particles and the friction is the energy stored in the penalty springs. The
+            work of prescribed velocities (platens) is external work, not penalty energy.
 
     Returns:
         dict of ENERGY_TERMS plus 'penalty_energy', 'balance_error' and
         'balance_error_rel' (relative to the external work) [mJ].
     """
     e = dict(state.energy)
-    penalty = e["external_work"] - e["contact_work"] - e["friction_dissipation"]
+    penalty = e["indenter_work"] - e["contact_work"] - e["friction_dissipation"]
     stored = (e["kinetic"] + e["internal"] + e["viscous_dissipation"] + e["damping_dissipation"]
               + e["friction_dissipation"] + e["wall_friction_dissipation"] + penalty
               - e["artificial_stress_work"])

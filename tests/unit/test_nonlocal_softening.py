@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bonesph.errors import InputError
+from bonesph.sph.solver import energy_balance
 
 
 def _jittered(n_side: int, dx: float, seed: int = 0):
@@ -112,12 +113,10 @@ def test_a_radius_below_the_spacing_is_the_local_law_bit_for_bit():
     # particle that never reached yield keeps k = 0 even next to yielded ones
     assert spread.mat[:, 0].min() >= 0.0
     # the ledger closes as for the local law: the law's plastic work is booked from the
-    # returned increment at the flow stress of kbar + dk. The platen's work = kinetic +
-    # internal + viscous (no indenter, no damping), to the leapfrog's booking error
+    # returned increment at the flow stress of kbar + dk; the platen's work is external
+    # work (no indenter, so no penalty springs), to the leapfrog's booking error
     def error(st):
-        g = st.energy
-        stored = g["kinetic"] + g["internal"] + g["viscous_dissipation"]
-        return abs(g["external_work"] - stored) / g["external_work"]
+        return abs(energy_balance(st)["balance_error_rel"])
 
     assert error(local) < 0.01  # measured 0.1 %
     assert error(spread) < max(2.0 * error(local), 1e-3), (error(local), error(spread))

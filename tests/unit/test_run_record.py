@@ -55,6 +55,26 @@ def test_record_round_trips_through_json_and_the_checkpoint(tmp_path):
     np.testing.assert_array_equal(st2.x, st.x)
 
 
+def test_checkpoint_from_before_the_indenter_work_term_reads_it_as_the_external_work(tmp_path):
+    """A checkpoint written before the ledger split the indenter's work off the external
+    work: every joule of external work then came through the indenter (platens were booked
+    as penalty energy), so the resumed ledger balances as it did when it was written."""
+    from bonesph.experiment.records import load_checkpoint, save_checkpoint
+
+    st = _state()
+    st.energy.update(external_work=2.5, contact_work=2.0, friction_dissipation=0.25, indenter_work=0.0)
+    path = tmp_path / "checkpoint.h5"
+    save_checkpoint(path, st, _record())
+    old = {k: v for k, v in st.energy.items() if k != "indenter_work"}
+    with h5py.File(path, "r+") as h:
+        h["state"].attrs["energy"] = json.dumps(old)
+    st2, _ = load_checkpoint(path)
+    assert st2.energy["indenter_work"] == 2.5 and st2.energy["external_work"] == 2.5
+    # a checkpoint that has the term keeps its own value (a platen run: 0)
+    save_checkpoint(path, st, _record())
+    assert load_checkpoint(path)[0].energy["indenter_work"] == 0.0
+
+
 def test_fresh_record_defaults():
     from bonesph.experiment.records import RunProgress
 

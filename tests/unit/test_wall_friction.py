@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bonesph.sph.solver import energy_balance
+
 
 def _kick_one(v0, acc, mu, held=(1, 0, 0), dt=1e-3, m=2.0):
     """kick_body on one particle on rollers (the held components), as plain Python."""
@@ -75,11 +77,12 @@ def test_wall_friction_adds_resistance_and_its_dissipation_closes_the_ledger():
     e = rough.energy
     assert e["wall_friction_dissipation"] > 0 and free.energy["wall_friction_dissipation"] == 0.0
     # the platen's work = kinetic + internal + viscous + wall friction (no indenter, no
-    # damping): the ledger closes to the leapfrog's booking error, as without friction
+    # damping): solver.energy_balance closes to the leapfrog's booking error, as without
+    # friction (no penalty energy: the platen's work is not the indenter's)
     def error(st):
-        g = st.energy
-        stored = g["kinetic"] + g["internal"] + g["viscous_dissipation"] + g["wall_friction_dissipation"]
-        return abs(g["external_work"] - stored) / g["external_work"]
+        bal = energy_balance(st)
+        assert bal["penalty_energy"] == 0.0
+        return abs(bal["balance_error_rel"])
 
     assert error(rough) < max(2.0 * error(free), 1e-3), (error(free), error(rough))
 
