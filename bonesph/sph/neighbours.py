@@ -99,18 +99,29 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
 
     Raises:
         RuntimeError: neighbour overflow.
+        SolverError: a non-finite position (a run gone unstable: NaN would size the cell
+            grid from garbage and fail as an allocation of terabytes).
     """
     from bonesph.sph.backends import cpu_loops as _cpu
 
     radius = 2.0 * h if radius is None else radius
     x = np.ascontiguousarray(x)
     lo = x.min(axis=0) - 1e-9
-    ncell = np.maximum(((x.max(axis=0) - lo) / radius).astype(np.int64) + 1, 1)
+    hi = x.max(axis=0)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # min / max carry NaN and inf
+        from bonesph.errors import SolverError
+
+        bad = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
+        n_bad = int((~np.isfinite(x).all(axis=1)).sum())
+        raise SolverError(f"particle {bad} has a non-finite position ({x[bad].tolist()} mm; {n_bad} particle(s) "
+                          "in all): the run became unstable before the neighbour search; lower the CFL "
+                          "number, or the correction's order")
+    ncell = np.maximum(((hi - lo) / radius).astype(np.int64) + 1, 1)
     if int(np.prod(ncell)) > 8 * x.shape[0] + 1000:
         # Sparse clouds: cap the grid; cells larger than the radius stay correct.
         scale = (np.prod(ncell) / (8 * x.shape[0] + 1000)) ** (1 / 3)
         ncell = np.maximum((ncell / scale).astype(np.int64), 1)
-    cell_size = (x.max(axis=0) - lo) / ncell + 1e-12
+    cell_size = (hi - lo) / ncell + 1e-12
     cell_size = np.maximum(cell_size, radius)
     order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
     counts = np.empty(x.shape[0], dtype=np.int64)

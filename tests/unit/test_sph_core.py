@@ -61,6 +61,20 @@ def test_fused_gradient_equals_correction_then_gradient():
     np.testing.assert_allclose(L2, L1, rtol=1e-10, atol=1e-10 * np.abs(L1).max())
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_position_stops_the_neighbour_search_naming_the_particle(bad):
+    """A run gone unstable reaches the neighbour search with NaN or inf positions before
+    check_state sees them; the cell grid sized from them would be an allocation of
+    terabytes (a MemoryError that names nothing). It is a SolverError naming the particle."""
+    from bonesph.errors import SolverError
+    from bonesph.sph.neighbours import build_neighbours
+
+    x, _ = _cloud()
+    x[17, 1] = bad
+    with pytest.raises(SolverError, match=r"particle 17 has a non-finite position .*1 particle\(s\) in all"):
+        build_neighbours(x, 0.12, 0)
+
+
 @pytest.mark.parametrize("order", [1, 2])
 def test_momentum_is_conserved_by_the_pair_forces(order):
     # Each pair term is antisymmetric in (i, j) (first order: (B_i + B_j) . grad_i W_ij;
