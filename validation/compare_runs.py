@@ -8,7 +8,10 @@ raw forces first (the model's exact force similarity: E, f_y, f_r times s give s
 the force), then every curve is re-zeroed at the zero force and sampled every 1 mm. With
 several runs on a side (the microstructure seeds of one specimen), that side's force at a
 mm is the median over its runs that reach it, as `bonesph study` forms predicted_forces.csv,
-and the table adds the side's 5-95 % spread.
+and the table adds the side's 5-95 % spread. With --paired the two sides' runs are taken in
+pairs, in the order given (the same microstructure seed under two models), and the table
+gives each mm's median and range of the pairs' (B - A) / A: the model change's own effect,
+without the seed-to-seed spread that the medians of two sets still carry.
 """
 
 from __future__ import annotations
@@ -35,11 +38,31 @@ def side(paths: list[str], scale: float, zero_force: float) -> dict[float, np.nd
     return {d: np.array([c[d] for c in curves]) for d in sorted(common)}
 
 
+def paired(runs_a: list[str], fa_all: dict, fb_all: dict) -> None:
+    print(f"{len(runs_a)} pairs; (B - A) / A of each pair, its median and range over the pairs")
+    print("| D [mm] | median | range | pairs within 10 % |")
+    print("|---|---|---|---|")
+    worst, per_pair = [], []
+    for d in sorted(set(fa_all) & set(fb_all)):
+        rel = (fb_all[d] - fa_all[d]) / fa_all[d]
+        med = float(np.median(rel))
+        print(f"| {d:g} | {100 * med:+.1f} % | {100 * rel.min():+.1f} to {100 * rel.max():+.1f} % | "
+              f"{int((np.abs(rel) <= 0.10).sum())} of {rel.size} |")
+        if 2.0 <= d <= 10.0:
+            worst.append(abs(med))
+            per_pair.append(np.abs(rel))
+    if worst:
+        each = np.max(per_pair, axis=0)
+        print(f"\n2-10 mm: the median difference's largest {100 * max(worst):.1f} %, mean {100 * np.mean(worst):.1f} %; "
+              f"each pair's largest: {', '.join(f'{100 * v:.1f}' for v in each)} %")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="*", help="RUN_A RUN_B (one run a side)")
     ap.add_argument("--a", nargs="+", default=None, help="side A's runs (their median)")
     ap.add_argument("--b", nargs="+", default=None, help="side B's runs (their median)")
+    ap.add_argument("--paired", action="store_true", help="--a and --b are pairs, in order: the pairs' differences")
     ap.add_argument("--scale-a", type=float, default=1.0)
     ap.add_argument("--zero-force", type=float, default=5.0)
     a = ap.parse_args()
@@ -50,6 +73,11 @@ def main() -> None:
     else:
         sys.exit("compare_runs: give two run folders, or --a RUN [RUN ...] --b RUN [RUN ...]")
     fa_all, fb_all = side(runs_a, a.scale_a, a.zero_force), side(runs_b, 1.0, a.zero_force)
+    if a.paired:
+        if len(runs_a) != len(runs_b):
+            sys.exit(f"compare_runs --paired: {len(runs_a)} runs in --a and {len(runs_b)} in --b; give them in pairs")
+        paired(runs_a, fa_all, fb_all)
+        return
     many = len(runs_a) > 1 or len(runs_b) > 1
     if many:
         print(f"A: median of {len(runs_a)} runs, B: median of {len(runs_b)} runs; spread = 5-95 % of the runs")
