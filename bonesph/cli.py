@@ -782,18 +782,23 @@ def study_cmd(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local cluster size (default: one per core); "
                                           "each worker runs one case at a time on cores // workers threads."),
+    collect_only: bool = typer.Option(False, "--collect-only", help="Run nothing: write predicted_forces.csv, "
+                                      "the bands and the report from the cases already complete in --out."),
 ) -> None:
     """Run a set of indentation cases through Dask; write predicted_forces.csv and the statistics report [N, mm]."""
     from bonesph.experiment.study import dask_client, load_study, run_study
 
     data = load_study(study)
     folder = out if out is not None else study.resolve().parent / f"{data.get('name', 'study')}-study"
-    client = dask_client(scheduler, n_workers=workers)
-    try:
-        res = run_study(data, folder, device=device, echo=typer.echo, client=client)
-    finally:
-        client.close()
-    failed = [n for n, c in res["cases"].items() if c["status"] != "complete"]
+    if collect_only:
+        res = run_study(data, folder, echo=typer.echo, collect_only=True)
+    else:
+        client = dask_client(scheduler, n_workers=workers)
+        try:
+            res = run_study(data, folder, device=device, echo=typer.echo, client=client)
+        finally:
+            client.close()
+    failed = [] if collect_only else [n for n, c in res["cases"].items() if c["status"] != "complete"]
     st = res.get("statistics")
     if st and "ccc" in st:
         typer.echo(f"statistics: n {st['n']}, CCC {st['ccc']:.3f}, Pearson r {st['pearson_r']:.3f}, "

@@ -482,25 +482,56 @@ def write_case_forces(path: Path, rows, comment: str) -> None:
                         ([name, int(r), t, f"{d:g}", f"{f:.4g}"] for name, r, t, d, f in rows), comment)
 
 
+def collect_cases(cases: list[tuple[str, int | None, dict]], out: Path, tag: str = "cases") -> tuple[dict, dict]:
+    """The summaries of the cases already complete in ``out`` (the test run_case_task
+    skips a case by), and the others as not run; nothing is run.
+
+    Returns:
+        (summaries by name, not-run cases by name -> reason).
+    """
+    summaries, missing = {}, {}
+    for name, _, _ in cases:
+        folder = Path(out) / tag / name
+        rec = folder / "run.json"
+        status = json.loads(rec.read_text()).get("status") if rec.exists() else None
+        if status == "complete" and (folder / "summary.json").exists():
+            summaries[name] = json.loads((folder / "summary.json").read_text())
+        else:
+            missing[name] = f"not run (--collect-only; run.json status {status or 'absent'})"
+    return summaries, missing
+
+
 def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, device: str = "cpu",
-              echo: Callable[[str], None] = print, client: Any = None) -> dict:
+              echo: Callable[[str], None] = print, client: Any = None, collect_only: bool = False) -> dict:
     """Run the study into ``out``: cases/, specimens/, predicted_forces.csv, the
-    statistics report (when measured forces are given) and study_summary.json."""
+    statistics report (when measured forces are given) and study_summary.json. With
+    ``collect_only`` nothing runs: the outputs are written from the cases already complete
+    (a study stopped part-way, its results so far)."""
     from bonesph.analysis.agreement import agreement, bv_tv_from_specimens_csv, read_forces, write_forces
     from bonesph.io.jsonio import write_json
 
     settings, cases = expand_study(data)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    own = client is None
-    client = client or dask_client(scheduler)
-    try:
-        echo(f"study {settings['name']}: {len(cases)} cases on {len(client.scheduler_info()['workers'])} "
-             "Dask workers")
-        summaries, failures = run_cases(client, cases, out, retries=settings["retries"], device=device, echo=echo)
-    finally:
-        if own:
-            client.close()
+    if collect_only:
+        if not (out / "cases").is_dir():
+            raise InputError(f"{out} holds no cases/ folder to collect", "give the folder the study ran into (--out)")
+        summaries, failures = collect_cases(cases, out)
+        echo(f"study {settings['name']}: {len(summaries)} of {len(cases)} cases complete in {out}; nothing run")
+        if not summaries:
+            raise InputError(f"none of the study's {len(cases)} cases is complete in {out}",
+                             "run the study first (without --collect-only)")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        own = client is None
+        client = client or dask_client(scheduler)
+        try:
+            echo(f"study {settings['name']}: {len(cases)} cases on {len(client.scheduler_info()['workers'])} "
+                 "Dask workers")
+            summaries, failures = run_cases(client, cases, out, retries=settings["retries"], device=device,
+                                            echo=echo)
+        finally:
+            if own:
+                client.close()
     rows = predicted_rows(cases, summaries)
     write_forces(out / "predicted_forces.csv", rows,
                  comment=f"bonesph study {settings['name']}: force at every 1 mm after the "
@@ -512,7 +543,8 @@ def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, devi
                 comment=f"bonesph study {settings['name']}: the spread of the forces over the cases of each specimen "
                         f"(seeds {', '.join(map(str, settings['seeds']))} of the microstructure where synthetic): "
                         "5th percentile, median, 95th percentile (numpy.percentile, linear)")
-    result = {"name": settings["name"], "cases": {n: {"status": "complete" if n in summaries else "failed",
+    missing = "not run" if collect_only else "failed"
+    result = {"name": settings["name"], "cases": {n: {"status": "complete" if n in summaries else missing,
                                                       "error": failures.get(n),
                                                       "peak_force_n": summaries.get(n, {}).get("peak_force_n"),
                                                       "wall_s": summaries.get(n, {}).get("wall_s")}
@@ -530,6 +562,6 @@ def run_study(data: dict, out: str | Path, *, scheduler: str | None = None, devi
         except InputError as exc:
             result["statistics"] = {"error": str(exc)}
     write_json(out / "study_summary.json", result)
-    if failures:
+    if failures and not collect_only:
         echo(f"{len(failures)} case(s) failed: {', '.join(failures)}; re-run the study to retry them")
     return result

@@ -99,6 +99,18 @@ def test_study_runs_skips_done_cases_and_writes_predicted_forces(shared_data, tm
     stamp = (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns
     run_study(_study(shared_data), out, client=client, echo=lambda s: None)
     assert (out / "cases" / "specimen1-flat" / "summary.json").stat().st_mtime_ns == stamp
+    # --collect-only runs nothing: a case left unfinished is reported "not run" and kept as
+    # it is, and the outputs hold only the complete cases (a study stopped part-way)
+    other = next(n for n in res["cases"] if n.startswith("specimen4"))
+    rec = out / "cases" / other / "run.json"
+    rec.write_text(json.dumps({**json.loads(rec.read_text()), "status": "running"}))
+    (out / "predicted_forces.csv").unlink()
+    got = run_study(_study(shared_data), out, collect_only=True, echo=lambda s: None)
+    assert got["cases"][other]["status"] == "not run" and got["cases"]["specimen1-flat"]["status"] == "complete"
+    assert set(read_forces(out / "predicted_forces.csv").specimen.tolist()) == {1}
+    assert json.loads(rec.read_text())["status"] == "running"
+    with pytest.raises(InputError, match="holds no cases/ folder"):
+        run_study(_study(shared_data), tmp_path / "nowhere", collect_only=True, echo=lambda s: None)
 
 
 @pytest.mark.slow  # 23 s (a study stopped mid-run); the resume of finished cases stays in the default run
