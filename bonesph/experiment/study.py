@@ -246,6 +246,18 @@ def build_specimen_task(case: dict, path: str) -> str:
     return path
 
 
+def case_status(folder: Path) -> tuple[str | None, dict | None]:
+    """A case folder's run.json status (None: no record) and its summary when the run is
+    complete (the test by which a study skips a case and --collect-only takes it)."""
+    rec = folder / "run.json"
+    if not rec.exists():
+        return None, None
+    status = json.loads(rec.read_text()).get("status")
+    if status == "complete" and (folder / "summary.json").exists():
+        return status, json.loads((folder / "summary.json").read_text())
+    return status, None
+
+
 def run_case_task(case: dict, folder: str, device: str = "cpu") -> dict:
     """Dask task: run one case into ``folder`` (resumed when it has a checkpoint, skipped
     when complete); returns its summary."""
@@ -256,15 +268,13 @@ def run_case_task(case: dict, folder: str, device: str = "cpu") -> dict:
 
     numba.set_num_threads(min(numba.config.NUMBA_NUM_THREADS, _threads_for_worker()))
     folder_p = Path(folder)
-    rec = folder_p / "run.json"
-    if rec.exists():
-        status = json.loads(rec.read_text()).get("status")
-        if status == "complete" and (folder_p / "summary.json").exists():
-            return json.loads((folder_p / "summary.json").read_text())
-        if not (folder_p / "checkpoint.h5").exists():
-            import shutil
+    status, summary = case_status(folder_p)
+    if summary is not None:
+        return summary
+    if status is not None and not (folder_p / "checkpoint.h5").exists():  # a failed run without a checkpoint
+        import shutil
 
-            shutil.rmtree(folder_p)
+        shutil.rmtree(folder_p)
     resume = (folder_p / "checkpoint.h5").exists()
     return run_case(parse_case(case), folder_p, device=device, resume=resume, echo=lambda s: None,
                     command="bonesph study", progress=False)
@@ -483,19 +493,17 @@ def write_case_forces(path: Path, rows, comment: str) -> None:
 
 
 def collect_cases(cases: list[tuple[str, int | None, dict]], out: Path, tag: str = "cases") -> tuple[dict, dict]:
-    """The summaries of the cases already complete in ``out`` (the test run_case_task
-    skips a case by), and the others as not run; nothing is run.
+    """The summaries of the cases already complete in ``out`` (:func:`case_status`), and
+    the others as not run; nothing is run.
 
     Returns:
         (summaries by name, not-run cases by name -> reason).
     """
     summaries, missing = {}, {}
     for name, _, _ in cases:
-        folder = Path(out) / tag / name
-        rec = folder / "run.json"
-        status = json.loads(rec.read_text()).get("status") if rec.exists() else None
-        if status == "complete" and (folder / "summary.json").exists():
-            summaries[name] = json.loads((folder / "summary.json").read_text())
+        status, summary = case_status(Path(out) / tag / name)
+        if summary is not None:
+            summaries[name] = summary
         else:
             missing[name] = f"not run (--collect-only; run.json status {status or 'absent'})"
     return summaries, missing

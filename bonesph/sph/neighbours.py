@@ -111,11 +111,10 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # min / max carry NaN and inf
         from bonesph.errors import SolverError
 
-        bad = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
-        n_bad = int((~np.isfinite(x).all(axis=1)).sum())
-        raise SolverError(f"particle {bad} has a non-finite position ({x[bad].tolist()} mm; {n_bad} particle(s) "
-                          "in all): the run became unstable before the neighbour search; lower the CFL "
-                          "number, or the correction's order")
+        bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
+        raise SolverError(f"particle {bad[0]} has a non-finite position ({x[bad[0]].tolist()} mm; "
+                          f"{bad.size} particle(s) in all): the run became unstable before the neighbour "
+                          "search; lower the CFL number, or the correction's order")
     ncell = np.maximum(((hi - lo) / radius).astype(np.int64) + 1, 1)
     if int(np.prod(ncell)) > 8 * x.shape[0] + 1000:
         # Sparse clouds: cap the grid; cells larger than the radius stay correct.
