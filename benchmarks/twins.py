@@ -9,9 +9,9 @@ never copied):
    voxel the issue prescribes, is measured: BV/TV, Tb.Th, Tb.Sp, the MIL fabric (DA and
    its eigenvectors), Conn.D and SMI (bonesph.morphometry);
 2. its twin is generated, seeds 0, 1, 2: same size (100^3 voxels) and voxel, matched to
-   the cube's BV/TV, Tb.Th, Tb.Sp and fabric (eigenvalues and eigenvectors, so the main
-   direction is the cube's own); exactly what ``bonesph specimen synthetic --like``
-   does;
+   the cube's BV/TV, Tb.Th, Tb.Sp, fabric (eigenvalues and eigenvectors, so the main
+   direction is the cube's own) and Conn.D; exactly what ``bonesph specimen synthetic
+   --like`` does (the nodal model);
 3. the twin goes through bonesph stiffness at its defaults (kubc, pool 2, partial
    pooling, second-order correction, CG rtol 1e-3) and is measured like the real cube.
 
@@ -23,8 +23,9 @@ Stiffness is normalised by the tissue modulus, so the voxel size does not enter 
 Results land one line per (cube, seed) in results/twins.jsonl as they finish; a rerun
 skips what is there (resume). ``--summarise`` writes results/twins.md and twins.png.
 
-    python benchmarks/twins.py --seeds 0            # one twin per cube (about 1 h, 2 workers)
-    python benchmarks/twins.py --seeds 0,1,2        # the acceptance set
+    python benchmarks/twins.py --seeds 0            # one twin per cube (about 30 min, 2 workers)
+    python benchmarks/twins.py --seeds 1,2 --every 6  # the seed spread on every 6th cube
+    python benchmarks/twins.py --seeds 0,1,2        # all cubes at three seeds
     python benchmarks/twins.py --summarise
 """
 
@@ -90,7 +91,7 @@ def twin_task(name: str, seed: int, threads: int = 1) -> dict:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            targets = targets_like(real)
+            targets = targets_like(real, conn_d=True)
             t1 = time.perf_counter()
             res = generate(targets, size_mm=tuple(n * VOXEL_MM for n in mask.shape[::-1]), voxel_size_mm=VOXEL_MM,
                            seed=seed)
@@ -166,9 +167,10 @@ def summarise() -> str:
              f"{len(names)} cubes, {len(ok)} twins (seeds {', '.join(map(str, seeds))}), {len(failed)} failed. "
              "Both sides through bonesph stiffness at its defaults (kubc, pool 2, partial pooling, second-order "
              "correction); voxel 0.02 mm, real cubes segmented at f >= 63. Twins: "
-             "`bonesph.specimen.synthetic.generate(targets_like(real))`, the perforated-sheet model matched to "
-             "BV/TV, Tb.Th, Tb.Sp and the MIL fabric (eigenvalues and eigenvectors) with the default fabric match "
-             "'stiffness' (the MIL-matched stretch exponent x 1.7, fitted on 11 of these cubes).", ""]
+             "`bonesph.specimen.synthetic.generate(targets_like(real, conn_d=True))` at its defaults: the nodal "
+             "sheet model matched to BV/TV, Tb.Th, Tb.Sp, the MIL fabric (eigenvalues and eigenvectors; fabric "
+             "match 'mil') and Conn.D (the hole size). The earlier perforated model's run (fabric match "
+             "'stiffness') is kept in twins_perforated.md.", ""]
     for seed in seeds:
         sub = [r for r in ok if r["seed"] == seed]
         med = [np.median([r["C"][k][k] / real[r["name"]][k][k] for r in sub]) for k in range(3)]

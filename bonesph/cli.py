@@ -151,15 +151,17 @@ def specimen_synthetic_cmd(
                                                              "(default z, the indentation axis)."),
     conn_d: Optional[float] = typer.Option(None, "--conn-d", help="Target connectivity density Conn.D [1/mm^3] "
                                            "(through the perforations' size)."),
-    match_conn_d: bool = typer.Option(False, "--match-conn-d", help="With --like: also match the scan's Conn.D "
-                                      "(the twins become more rod-like and softer; docs/synthetic.md)."),
-    fabric: str = typer.Option("stiffness", "--fabric", help="stiffness: the stretch that meets the MIL DA, "
-                               "strengthened so the stiffness is as anisotropic as real bone of that fabric (the "
-                               "twin's DA comes out about 0.2 higher); mil: the twin's DA within 0.02 of the "
-                               "target (its stiffness less anisotropic than real bone's; docs/synthetic.md)."),
-    model: Optional[str] = typer.Option(None, "--model", help="perforated (sheets perforated by a second field; "
-                                        "the default with a fabric or Conn.D target) or two-cut (the level cut of "
-                                        "one field; the default otherwise)."),
+    match_conn_d: Optional[bool] = typer.Option(None, "--match-conn-d/--no-match-conn-d", help="With --like: also "
+                                                "match the scan's Conn.D [default: on with the nodal model]."),
+    fabric: Optional[str] = typer.Option(None, "--fabric", help="balanced (the nodal model's default): the stretch "
+                                         "that meets the MIL DA times 1.1, the DA about 0.02 above the target and "
+                                         "the stiffness nearer real bone's anisotropy; mil: the twin's MIL DA "
+                                         "within 0.02 of the target; stiffness (the perforated model's default): "
+                                         "that stretch times 1.7, DA about 0.2 higher (docs/synthetic.md)."),
+    model: Optional[str] = typer.Option(None, "--model", help="nodal (perforated sheets thickened at their "
+                                        "junctions; the default with a fabric or Conn.D target), perforated (the "
+                                        "earlier twins' sheets) or two-cut (the level cut of one field; the "
+                                        "default otherwise)."),
     specimen: Optional[int] = typer.Option(None, "--specimen", help="Take BV/TV, Tb.Th, Tb.Sp from row N of "
                                            "specimens.csv instead."),
     specimens_csv: Optional[Path] = typer.Option(None, "--specimens-csv", help="Morphometry table for "
@@ -278,7 +280,8 @@ def _twin_targets(like: Path, opts: dict):
         update(0, 1)
         m = measure(bone.data, vol.spacing_mm, source=vol.source, architecture=True)
         update(1, 1)
-    targets = targets_like(m, conn_d=opts["match_conn_d"])
+    conn_d = opts["match_conn_d"] if opts["match_conn_d"] is not None else opts["model"] in (None, "nodal")
+    targets = targets_like(m, conn_d=conn_d)
     voxel = float(sx)
     size = tuple(n * voxel for n in vol.shape[::-1])
     scan = {"source": vol.source, "shape_zyx": list(vol.shape), "voxel_size_mm": voxel,
@@ -290,7 +293,7 @@ def _synthetic_targets(opts: dict):
     """The targets of --bv-tv/--tb-th/--tb-sp or --specimen N, with --da/--conn-d/--anisotropy."""
     from bonesph.specimen.synthetic import BoneTargets, specimen_da, targets_from_specimens_csv
 
-    if opts["match_conn_d"]:
+    if opts["match_conn_d"] is not None:
         raise InputError("--match-conn-d matches a scan's Conn.D, but no --like was given",
                          "give --conn-d VALUE instead, or --like SCAN")
     extra = {"anisotropy": opts["anisotropy"], "da": opts["da"], "main_direction": opts["main_direction"],

@@ -161,9 +161,11 @@ def build_specimen(case: Case, *, progress: Callable[[int, int], None] | None = 
     from bonesph.specimen.synthetic import DEFAULT_VOXEL_MM, generate
 
     targets = _targets(case)
+    architecture = targets.da is not None or targets.conn_d_per_mm3 is not None
+    model = s.synthetic_model or ("perforated" if architecture else "two-cut")
     res = generate(targets, size_mm=s.size_mm, voxel_size_mm=s.voxel_size_mm or DEFAULT_VOXEL_MM, seed=s.seed,
-                   progress=progress)
-    prov.update({"seed": s.seed, "targets": targets.as_dict()})
+                   progress=progress, model=model)
+    prov.update({"seed": s.seed, "targets": targets.as_dict(), "generator_model": model})
     return specimen_from_volume(res.volume, Segmentation(lo=1, hi=1, method="binary"), opts,
                                 morphometry=res.measured, provenance=prov, annotate=annotate)
 

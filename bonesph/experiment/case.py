@@ -109,6 +109,10 @@ class SpecimenSection(_Section):
                           "--specimen N` builds them); None = the two-level cut with anisotropy")
     main_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
     conn_d_per_mm3: Optional[float] = Field(None, description="target Conn.D [1/mm^3] (perforated-sheet model)")
+    synthetic_model: Optional[Literal["two-cut", "perforated", "nodal"]] = Field(
+        None, description="the generator's model (docs/synthetic.md); None = the two-level cut, or with da or "
+                          "conn_d_per_mm3 the perforated sheets of the earlier studies (so they rerun bit for bit); "
+                          "'nodal' is the model of bonesph specimen synthetic's twins")
     seed: int = 0
     # a scan (source = "scan") or a particle specimen file (source = "file")
     path: Optional[str] = None

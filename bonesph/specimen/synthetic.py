@@ -1,20 +1,28 @@
 """Synthetic trabecular bone made to order: target BV/TV, Tb.Th, Tb.Sp, and the fabric
 (DA and main direction, or a scan's whole MIL tensor) and Conn.D; the twin of a scan.
 
-Two models, both built on band-limited Gaussian random fields:
+Three models, all built on band-limited Gaussian random fields:
 
-- **perforated sheets** (``model='perforated'``; the default whenever a fabric or a
-  Conn.D is asked for, so for every twin of a scan): sheets around the median level of a
+- **perforated sheets** (``model='perforated'``): sheets around the median level of a
   field f1, perforated where a second, independent field f2 is highest
   (:func:`perforated_cut`). The hole share sets Tb.Th / Tb.Sp at a given BV/TV, the
   wavelength both lengths, the size of the holes (wavelength of f2 over that of f1) the
   Conn.D. Both fields are stretched by the same matrix A (:func:`stretch_matrix`), which
   gives the MIL fabric A^-2 for an affine image of an isotropic structure; the exponent
-  of the stretch is searched until the block's DA meets the target.
+  of the stretch is searched until the block's DA meets the target. The model of the
+  earlier twins and of the validation studies' specimens (kept bit for bit).
+- **nodal sheets** (``model='nodal'``; the default whenever a fabric or a Conn.D is
+  asked for, so for every twin of a scan): the perforated sheets with a narrower
+  spectrum (relative bandwidth 0.12 instead of 0.2) and thickened where the field is
+  flat, at the sheets' junctions (:func:`sheet_weight`, node exponent -0.25; 0 where
+  the sheets would then be too thick to perforate), with the MIL DA matched and the
+  hole size chosen for the Conn.D. On the 127 femoral cubes it met the MIL DA and the
+  Conn.D with the stiffness where the perforated model met the stiffness only by
+  over-stretching the fabric (docs/synthetic.md, benchmarks/twins.py).
 - **two-level cut** (``model='two-cut'``; the default for morphometry alone, as before,
   bit for bit): described below.
 
-Why the perforated model: on 2 mm femoral cubes (docs/synthetic.md) twins made by the
+Why sheet models: on 2 mm femoral cubes (docs/synthetic.md) twins made by the
 two-level cut to the real cube's BV/TV, Tb.Th and Tb.Sp came out 1.2-1.4x softer with a
 tenth of its Conn.D; matching the fabric as well, broader spectra, a union of two sheet
 systems (Conn.D matched), SMI matching or uniform-thickness sheets each left them
@@ -128,18 +136,35 @@ HOLE_ELONGATION = 1.0
 #: Largest share of the sheets' volume the perforations may take [-].
 HOLES_MAX = 0.7
 #: The generator's models: two-level cut of one field; sheets perforated by a second.
-MODELS = ("two-cut", "perforated")
+MODELS = ("two-cut", "perforated", "nodal")
+#: The sheet models' recipes: the sheet field's relative bandwidth; the hole sizes (hole
+#: wavelength over sheet wavelength) tried in order for a Conn.D target, the first alone
+#: without one; the node exponents of :func:`sheet_weight` tried in order (the next
+#: only when the sheets come out too thick to perforate). 'perforated' is the model of
+#: the earlier twins, kept bit for bit; 'nodal' the twins' default since it met Conn.D
+#: and the MIL DA with the stiffness (docs/synthetic.md).
+_SHEETS = {
+    "perforated": {"bandwidth": BANDWIDTH, "hole_sizes": HOLE_SIZES, "node_exponents": (0.0,)},
+    "nodal": {"bandwidth": 0.12, "hole_sizes": (0.6, 0.45, 0.8, 0.35, 1.0), "node_exponents": (-0.25, 0.0)},
+}
+#: Hole share at or below which the sheets count as unperforated (the fit at its bound) [-].
+_HOLES_PINNED = 0.02
 #: Fabric exponent gamma of the first trial: stretch a_i = m_i^(-gamma/2) (measured: the
 #: level cut and the voxels damp the affine prediction gamma = 1 to about 1/1.3) [-].
 FABRIC_EXPONENT = 1.3
 #: Fabric matches: 'mil' (the block's MIL DA = the target's) or 'stiffness' (the stretch
 #: exponent found for the MIL DA times MECHANICAL_FABRIC_FACTOR).
-FABRIC_MATCHES = ("stiffness", "mil")
+FABRIC_MATCHES = ("stiffness", "mil", "balanced")
 #: Stretch exponent over the MIL-matched one that gives the real bone's mechanical
 #: anisotropy: at the MIL DA of 11 femoral cubes the twins' max/min of C11, C22, C33 was
 #: 1.34 against the cubes' 1.72 (median); with the exponent 2.2 (about 1.7x the MIL-matched
 #: 1.3) it was 1.67, with DA 0.18 above the cubes' (docs/synthetic.md) [-].
 MECHANICAL_FABRIC_FACTOR = 1.7
+#: Stretch exponent over the MIL-matched one of the 'balanced' match (the nodal model's
+#: default): on 12 femoral cubes' nodal twins 1.1 raised the median DA by 0.023 (all
+#: within 0.05 of the cubes') and the stiffness anisotropy by 1.5 %, and C11 / C22 / C33
+#: by 1.6 / 1.3 / 2.2 %; 1.2 put the DA +0.052 above (docs/synthetic.md) [-].
+BALANCED_FABRIC_FACTOR = 1.1
 #: DA miss of the trial block the fabric exponent's search stops at [-].
 DA_TOLERANCE = 0.02
 _DA_STEPS = 4
@@ -341,15 +366,15 @@ def specimen_da(bv_tv: float) -> float:
     return float(np.clip(a + b * float(bv_tv), 0.0, DA_MAX))
 
 
-def targets_like(m: Morphometry, *, conn_d: bool = False) -> BoneTargets:
+def targets_like(m: Morphometry, *, conn_d: bool = True) -> BoneTargets:
     """The targets of a twin of a measured scan: its BV/TV, Tb.Th, Tb.Sp and MIL fabric
     (eigenvalues and eigenvectors, so the twin's main direction is the scan's own).
 
     Args:
         m: morphometry measured with ``architecture=True``
             (:func:`bonesph.morphometry.metrics.measure`).
-        conn_d: also target the scan's Conn.D (through the hole size; on femoral cubes
-            this made the twins more rod-like and softer, see docs/synthetic.md).
+        conn_d: also target the scan's Conn.D (through the hole size; the default, as the
+            nodal model meets it with the stiffness; docs/synthetic.md).
 
     Raises:
         InputError: when the scan holds no bone or its architecture was not measured, or
@@ -568,8 +593,57 @@ def cut_field(f: np.ndarray, bv_tv: float, shape: float, crop: Optional[tuple[in
     return mask, lower, float(u2) / sd
 
 
+def sheet_weight(f: np.ndarray, main_direction, beta: float = 0.0, node_exponent: float = 0.0) -> np.ndarray:
+    """Thickness weight of the sheets around the level f = 0: cutting |f| / w instead of
+    |f| makes a sheet w times thicker where it is.
+
+        w = (1 + beta (1 - (n . e)^2)) (|grad f|^2 / <|grad f|^2>)^(node_exponent / 2)
+
+    with n = grad f / |grad f| the sheet's normal (central differences, periodic) and e
+    the main direction (x, y, z).
+
+    - beta > 0 thickens the sheets that contain the main direction (n normal to e) up
+      to 1 + beta times the transverse ones (n along e): the interfaces' count, so the
+      MIL fabric, barely moves, the material moves into the sheets that carry load
+      along e.
+    - node_exponent < 0 thickens the sheets where the field is flat, |grad f| small: at
+      their junctions and where two sheets nearly touch (the nodes), and thins them
+      in between; the plain cut's thickness 2u / |grad f| is already larger there, so
+      this strengthens what the field does.
+
+    Returns:
+        w, float32, the shape of f.
+    """
+    e = np.asarray(main_direction, dtype=np.float64)
+    e = e / np.linalg.norm(e)
+    g2 = np.zeros_like(f)
+    ge = np.zeros_like(f) if beta else None
+    for ax, c in enumerate(np.float32(v) for v in e[::-1]):  # array axes (z, y, x)
+        d = np.roll(f, -1, axis=ax)
+        d -= np.roll(f, 1, axis=ax)
+        if ge is not None:
+            ge += c * d
+        d *= d
+        g2 += d
+        del d
+    np.maximum(g2, np.float32(1e-30), out=g2)
+    if ge is not None:
+        ge *= ge
+        ge /= g2  # (n . e)^2
+        np.subtract(np.float32(1.0), ge, out=ge)
+        ge *= np.float32(beta)
+        ge += np.float32(1.0)
+    if node_exponent:
+        g2 /= np.float32(np.mean(g2, dtype=np.float64))
+        g2 **= np.float32(0.5 * node_exponent)
+        if ge is not None:
+            g2 *= ge
+        return g2
+    return ge if ge is not None else np.ones_like(f)
+
+
 def perforated_cut(f1: np.ndarray, f2: np.ndarray, bv_tv: float, holes: float,
-                   crop: Optional[tuple[int, int, int]] = None) -> tuple:
+                   crop: Optional[tuple[int, int, int]] = None, weight: Optional[np.ndarray] = None) -> tuple:
     """Bone mask of the perforated-sheet model: sheets around the median level of f1,
     with the share ``holes`` of space, where f2 is highest, cut out of them.
 
@@ -577,12 +651,15 @@ def perforated_cut(f1: np.ndarray, f2: np.ndarray, bv_tv: float, holes: float,
     statistic of |f1| over the kept region that leaves exactly round(BV/TV N) voxels.
     The perforations make the sheets' thickness and spacing independent of their
     volume: at a given BV/TV more holes mean thicker sheets closer together (Tb.Th up,
-    Tb.Sp down), and every hole through a sheet is a handle (Conn.D up).
+    Tb.Sp down), and every hole through a sheet is a handle (Conn.D up). With a
+    ``weight`` w (:func:`sheet_weight`) the sheets are |f1| / w < u: w times thicker.
 
     Returns:
         (mask, u in units of sd(f1), v in units of sd(f2)).
     """
     g = np.abs(f1)
+    if weight is not None:
+        g /= weight
     sd1 = float(np.std(f1, dtype=np.float64)) or 1.0
     sd2 = float(np.std(f2, dtype=np.float64)) or 1.0
     if crop is not None:
@@ -611,17 +688,20 @@ def perforated_cut(f1: np.ndarray, f2: np.ndarray, bv_tv: float, holes: float,
 
 
 def _make_mask(white, full_shape, crop, voxel_mm, bv_tv, lam, knob, anisotropy, stretch=None, white2=None,
-               hole_size=None, hole_stretch=None):
+               hole_size=None, hole_stretch=None, weight=None, bandwidth=BANDWIDTH):
     """The mask of one set of knobs: ``knob`` is the shape s of the two-level cut
-    (``hole_size`` None) or the hole share of the perforated-sheet model."""
-    f = gaussian_field(white, full_shape, voxel_mm, lam, anisotropy, BANDWIDTH, stretch)
+    (``hole_size`` None) or the hole share of the perforated-sheet models; ``weight``
+    (main direction, beta, node exponent) shapes the sheets' thickness
+    (:func:`sheet_weight`), None for uniform."""
+    f = gaussian_field(white, full_shape, voxel_mm, lam, anisotropy, bandwidth, stretch)
     if hole_size is None:
         mask, lo, hi = cut_field(f, bv_tv, knob, crop=crop)
     else:
         f2 = gaussian_field(white2, full_shape, voxel_mm, lam * hole_size, anisotropy, HOLE_BANDWIDTH,
                             stretch if hole_stretch is None else hole_stretch)
-        mask, lo, hi = perforated_cut(f, f2, bv_tv, knob, crop=crop)
-        del f2
+        w = sheet_weight(f, *weight) if weight is not None else None
+        mask, lo, hi = perforated_cut(f, f2, bv_tv, knob, crop=crop, weight=w)
+        del f2, w
     del f
     return np.ascontiguousarray(mask), lo, hi
 
@@ -762,7 +842,7 @@ def _check_geometry(targets: BoneTargets, size_mm, voxel_mm: float) -> tuple[int
 def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel_size_mm: float = DEFAULT_VOXEL_MM,
              seed: int = 0, progress: Optional[ProgressCallback] = None,
              measure_full: bool = True, model: Optional[str] = None,
-             fabric: str = "stiffness") -> SyntheticResult:
+             fabric: Optional[str] = None, thickening: float = 0.0) -> SyntheticResult:
     """Generate a synthetic trabecular bone block with the target morphometry.
 
     Args:
@@ -779,16 +859,22 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             fabric and Conn.D too when they are targets) and correct the knobs once if
             Tb.Th or Tb.Sp misses by more than :data:`REFIT_TOLERANCE`. With False,
             ``measured`` is None and the knobs of the trial fit are used as they are.
-        model: 'two-cut' or 'perforated' (module docstring); None = perforated when the
-            targets hold a fabric or a Conn.D, else the two-level cut (as before the
-            perforated model existed, so earlier blocks are reproduced bit for bit).
-
-        fabric: how a fabric target is met: 'stiffness' (default: the stretch that meets
-            the MIL DA, strengthened by :data:`MECHANICAL_FABRIC_FACTOR`, so that the
-            stiffness is as anisotropic as real bone of that fabric; the block's DA then
-            comes out above the target, about 0.2 on femoral cubes) or 'mil' (the
-            block's DA within 0.02 of the target; its stiffness less anisotropic than
-            the real bone's).
+        model: 'two-cut', 'perforated' or 'nodal' (module docstring); None = nodal when
+            the targets hold a fabric or a Conn.D, else the two-level cut (as before the
+            sheet models existed, so earlier blocks are reproduced bit for bit).
+        fabric: how a fabric target is met: 'mil' (the block's MIL DA within
+            :data:`DA_TOLERANCE` of the target), 'balanced' (that stretch times
+            :data:`BALANCED_FABRIC_FACTOR`: the DA about 0.02 above the target, the
+            stiffness a little more anisotropic; the default of the nodal model) or
+            'stiffness' (the stretch that meets the MIL DA, strengthened by
+            :data:`MECHANICAL_FABRIC_FACTOR`, so that the perforated model's stiffness
+            is as anisotropic as real bone of that fabric; its DA then comes out about
+            0.2 above the target; the default of the perforated model). None = the
+            model's default.
+        thickening: beta of :func:`sheet_weight` for the sheet models with a fabric
+            target: the sheets that contain the main direction up to 1 + beta times as
+            thick as the transverse ones (0: uniform; raises the stiffness anisotropy
+            at a fixed MIL fabric, see docs/synthetic.md).
 
     Returns:
         The :class:`SyntheticResult` (volume, knobs, measured morphometry, trials).
@@ -806,22 +892,33 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
     fabric_target = t.fabric() is not None
     architecture = fabric_target or t.conn_d_per_mm3 is not None
     if model is None:
-        model = "perforated" if architecture else "two-cut"
+        model = "nodal" if architecture else "two-cut"
     if model not in MODELS:
         raise InputError(f"synthetic model {model!r} is unknown", f"choose one of {', '.join(MODELS)}")
+    if fabric is None:
+        fabric = "balanced" if model == "nodal" else "stiffness"
+    if not (math.isfinite(float(thickening)) and float(thickening) >= 0.0):
+        raise InputError(f"thickening = {thickening!r} is not a non-negative number",
+                         "give beta >= 0 (0: sheets of uniform thickness)")
     if fabric not in FABRIC_MATCHES:
         raise InputError(f"fabric match {fabric!r} is unknown", f"choose one of {', '.join(FABRIC_MATCHES)}")
     if model == "two-cut" and t.conn_d_per_mm3 is not None:
         raise InputError("a Conn.D target needs the perforated-sheet model (the two-level cut has no knob left "
-                         "for it)", "leave out --conn-d, or use --model perforated")
+                         "for it)", "leave out --conn-d, or use --model nodal")
     voxel = float(voxel_size_mm)
     shape = _check_geometry(targets, size_mm, voxel)
     spacing = (voxel, voxel, voxel)
     trials: list[dict] = []
-    perforated = model == "perforated"
-    hole_sizes = (HOLE_SIZES if t.conn_d_per_mm3 is not None else HOLE_SIZES[:1]) if perforated else (None,)
+    perforated = model != "two-cut"
+    fit_model = "perforated" if perforated else "two-cut"
+    recipe = _SHEETS.get(model, _SHEETS["perforated"])
+    bandwidth = recipe["bandwidth"] if perforated else BANDWIDTH
+    hole_sizes = recipe["hole_sizes"] if perforated else (None,)
+    hole_sizes = hole_sizes if t.conn_d_per_mm3 is not None else hole_sizes[:1]
+    node_exponents = recipe["node_exponents"] if perforated else (0.0,)
     per_fit = _MAX_TRIALS if len(hole_sizes) == 1 else _MAX_TRIALS // 2 + 1
-    total = [per_fit * len(hole_sizes) + (per_fit + _DA_STEPS if fabric_target else 0) + (3 if measure_full else 1)]
+    total = [per_fit * len(hole_sizes) * len(node_exponents) + (per_fit + _DA_STEPS if fabric_target else 0)
+             + (3 if measure_full else 1)]
     done = [0]
 
     def tick(n: int = 1) -> None:
@@ -850,10 +947,18 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
     cur = {"holes": hole_sizes[0], "exponent": FABRIC_EXPONENT if fabric_target else 0.0}
     cur["stretch"] = fabric_stretch(t, cur["exponent"])
     cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
+    beta = float(thickening) if perforated and fabric_target else 0.0
+    main = t.fabric()[1][0] if fabric_target else np.array([0.0, 0.0, 1.0])
+
+    def weight_spec(p: float):
+        return (main, beta, p) if (beta or p) else None
+
+    cur["weight"] = weight_spec(node_exponents[0])
 
     def trial_mask(lam: float, k: float) -> np.ndarray:
         return _make_mask(noise["white"], trial_shape, trial_crop, voxel, t.bv_tv, lam, k, t.anisotropy,
-                          cur["stretch"], noise["white2"], cur["holes"], cur["hole_stretch"])[0]
+                          cur["stretch"], noise["white2"], cur["holes"], cur["hole_stretch"], cur["weight"],
+                          bandwidth)[0]
 
     def measure_trial(lam: float, k: float) -> Morphometry:
         t0 = time.perf_counter()
@@ -877,19 +982,28 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
 
     # 1. Tb.Th and Tb.Sp by (lambda, knob); with a Conn.D target, for each hole size in
     #    turn, keeping the one whose Conn.D comes nearest
-    lam0, s0 = _initial_knobs(t, model)
+    lam0, s0 = _initial_knobs(t, fit_model)
     fits = []
-    for hole in hole_sizes:
-        cur["holes"] = hole
-        start = done[0]
-        fit = _fit(t, measure_trial, lam0, s0, lambda it: tick(), model, per_fit)
-        tick(max(0, start + per_fit - done[0]))
-        fits.append((hole, fit))
-        lam0, s0 = fit[0], fit[1]
-        if t.conn_d_per_mm3 is not None and abs(_conn_d_residual(fit[3][3], t)) < math.log(1.1):
-            break  # within 10 %
-    hole, (lam, s, jac, best, at_bound) = min(fits, key=lambda f: _choice_score(f[1], t))
+    #    and, where the sheets of a node exponent come out too thick for any perforation
+    #    (the hole share at 0), the next node exponent
+    for p in node_exponents:
+        cur["weight"] = weight_spec(p)
+        for hole in hole_sizes:
+            cur["holes"] = hole
+            start = done[0]
+            fit = _fit(t, measure_trial, lam0, s0, lambda it: tick(), fit_model, per_fit)
+            tick(max(0, start + per_fit - done[0]))
+            fits.append(((p, hole), fit))
+            lam0, s0 = fit[0], fit[1]
+            if t.conn_d_per_mm3 is not None and abs(_conn_d_residual(fit[3][3], t)) < math.log(1.1):
+                break  # within 10 %
+        chosen = min((f for f in fits if f[0][0] == p), key=lambda f: _choice_score(f[1], t))
+        if chosen[1][1] > _HOLES_PINNED:
+            break
+        s0 = max(s0, _initial_knobs(t, fit_model)[1])
+    (node_exponent, hole), (lam, s, jac, best, at_bound) = min(fits, key=lambda f: _choice_score(f[1], t))
     cur["holes"] = hole
+    cur["weight"] = weight_spec(node_exponent)
     # 2. the fabric: the exponent by a secant search on ln(1 - DA) of the trial block
     #    (nearly proportional to it), then Tb.Th and Tb.Sp refitted once
     if fabric_target and t.da > 0.0:
@@ -912,23 +1026,25 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
             tick()
         mil_exponent = cur["mil_exponent"] = cur["exponent"]
-        if fabric == "stiffness":
-            cur["exponent"] = mil_exponent * MECHANICAL_FABRIC_FACTOR
+        if fabric != "mil":
+            cur["exponent"] = mil_exponent * (MECHANICAL_FABRIC_FACTOR if fabric == "stiffness"
+                                              else BALANCED_FABRIC_FACTOR)
             cur["stretch"] = fabric_stretch(t, cur["exponent"])
             cur["hole_stretch"] = fabric_stretch(t, cur["exponent"] * HOLE_ELONGATION)
-        if len(history) > 1 or fabric == "stiffness":
+        if len(history) > 1 or fabric != "mil":
             start = done[0]
-            lam, s, jac, best, at_bound = _fit(t, measure_trial, lam, s, lambda it: tick(), model, per_fit)
+            lam, s, jac, best, at_bound = _fit(t, measure_trial, lam, s, lambda it: tick(), fit_model, per_fit)
             tick(max(0, start + per_fit - done[0]))
     done[0] = total[0] - (3 if measure_full else 1)
     tick(0)
     noise.clear()  # the trial noise is no longer needed
-    stretch, exponent, hole_stretch = cur["stretch"], cur["exponent"], cur["hole_stretch"]
+    stretch, exponent, hole_stretch, weight = cur["stretch"], cur["exponent"], cur["hole_stretch"], cur["weight"]
 
     def full_mask(lam: float, k: float):
         w1 = _white_spectrum(full_pad, seed, 0)
         w2 = _white_spectrum(full_pad, seed, 2) if perforated else None
-        return _make_mask(w1, full_pad, shape, voxel, t.bv_tv, lam, k, t.anisotropy, stretch, w2, hole, hole_stretch)
+        return _make_mask(w1, full_pad, shape, voxel, t.bv_tv, lam, k, t.anisotropy, stretch, w2, hole, hole_stretch,
+                          weight, bandwidth)
 
     refit = False
     mask, lo, hi = full_mask(lam, s)
@@ -949,7 +1065,7 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             if miss > REFIT_TOLERANCE:
                 refit = True
                 total[0] += 2
-                lam, s = _correct(lam, s, r, jac, at_bound, model)
+                lam, s = _correct(lam, s, r, jac, at_bound, fit_model)
                 del mask
                 mask, lo, hi = full_mask(lam, s)
                 tick()
@@ -966,7 +1082,8 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
             f"{m.tb_sp_mm:.3f} mm (target {t.tb_sp_mm:g})", UserWarning, stacklevel=2)
     if perforated:
         knobs = {"model": model, "wavelength_mm": lam, "hole_share": s, "hole_size": hole, "sheet_level": lo,
-                 "hole_level": hi, "bandwidth": BANDWIDTH, "hole_bandwidth": HOLE_BANDWIDTH}
+                 "hole_level": hi, "bandwidth": bandwidth, "hole_bandwidth": HOLE_BANDWIDTH,
+                 "node_exponent": node_exponent if perforated else 0.0, "thickening": beta}
     else:
         q, coupling = _knob_terms(s)
         knobs = {"wavelength_mm": lam, "shape": s, "band_fraction": q, "gradient_coupling": coupling,

@@ -1,4 +1,4 @@
-"""The perforated-sheet model and the fabric of synthetic bone; the twin of a scan.
+"""The sheet models (perforated, nodal) and the fabric of synthetic bone; the twin of a scan.
 
 Blocks of 2.4-3 mm at 0.04 mm (60^3-75^3 voxels): the fit runs on the block itself.
 """
@@ -15,7 +15,8 @@ import pytest
 
 from bonesph.errors import InputError
 from bonesph.specimen.synthetic import (
-    DA_TOLERANCE, MECHANICAL_FABRIC_FACTOR, BoneTargets, _white_spectrum, gaussian_field, generate, perforated_cut, stretch_matrix, targets_like)
+    BALANCED_FABRIC_FACTOR, DA_TOLERANCE, MECHANICAL_FABRIC_FACTOR, BoneTargets, _white_spectrum, gaussian_field, generate, perforated_cut,
+    sheet_weight, stretch_matrix, targets_like)
 
 VOXEL = 0.04
 TARGETS = dict(bv_tv=0.22, tb_th_mm=0.14, tb_sp_mm=0.42)
@@ -65,24 +66,57 @@ def test_perforated_cut_hits_bv_tv_exactly_and_keeps_out_of_the_holes():
     assert np.mean(f2 >= v * f2.std()) == pytest.approx(0.3, abs=1e-3)
 
 
+def test_sheet_weight_against_its_formula():
+    """f = sin(k x) on a periodic grid: the central difference is 2 cos(k x) sin(k h)
+    exactly, so |grad f|^2 / <|grad f|^2> = 2 cos^2(k x) (the grid mean of cos^2 is 1/2
+    for more than two points per period), and the sheets' normal is x. With the main
+    direction z (normal to it: a longitudinal sheet) w = (1 + beta) (2 cos^2)^(p/2); with
+    the main direction x (a transverse sheet) the beta term vanishes. float32: 1e-5."""
+    n = 40
+    x = (np.arange(n) + 0.3) / n
+    f = np.broadcast_to(np.sin(2 * np.pi * x)[None, None, :], (8, 8, n)).astype(np.float32)
+    c2 = 2.0 * np.cos(2 * np.pi * x) ** 2
+    keep = c2 > 0.02  # away from the field's flat extrema, where the gradient vanishes
+    for main, factor in (((0.0, 0.0, 1.0), 1.6), ((1.0, 0.0, 0.0), 1.0)):
+        w = sheet_weight(f, main, beta=0.6, node_exponent=-0.25)[0, 0]
+        assert np.allclose(w[keep], factor * c2[keep] ** -0.125, rtol=1e-5)
+    assert np.array_equal(sheet_weight(f, (0.0, 0.0, 1.0)), np.ones_like(f))
+
+
 @pytest.fixture(scope="module")
 def oblique():
-    """DA 0.45 with the main direction along (1, 1, 0)/sqrt(2), in a 3 mm cube, the MIL DA matched."""
+    """DA 0.45 with the main direction along (1, 1, 0)/sqrt(2), in a 3 mm cube, the
+    nodal model with the MIL DA matched."""
     t = BoneTargets(**TARGETS, da=0.45, main_direction=(1.0, 1.0, 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return t, generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1, fabric="mil")
 
 
+def test_balanced_match_is_the_nodal_default(oblique):
+    """The nodal model's default 'balanced' match stretches BALANCED_FABRIC_FACTOR times
+    the MIL-matched exponent: DA above the MIL-matched block's, within the generator's
+    0.05 of the target (on femoral cubes +0.023 median), the lengths still met."""
+    t, mil = oblique
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
+    assert r.knobs["model"] == "nodal" and r.knobs["fabric_match"] == "balanced"
+    assert r.knobs["fabric_exponent"] == pytest.approx(BALANCED_FABRIC_FACTOR * r.knobs["mil_fabric_exponent"])
+    assert r.measured.da > mil.measured.da
+    assert abs(r.measured.da - t.da) <= 0.05
+    assert r.measured.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
+
+
 def test_stiffness_fabric_match_stretches_further(oblique):
-    """The default 'stiffness' match multiplies the MIL-matched exponent by
+    """The perforated model's 'stiffness' match multiplies the MIL-matched exponent by
     MECHANICAL_FABRIC_FACTOR: a stronger stretch, so a larger DA than the target, with
     the lengths still met."""
     t, mil = oblique
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1)
-    assert r.knobs["fabric_match"] == "stiffness"
+        r = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1, model="perforated")
+    assert r.knobs["fabric_match"] == "stiffness" and r.knobs["model"] == "perforated"
     assert r.knobs["fabric_exponent"] == pytest.approx(MECHANICAL_FABRIC_FACTOR * r.knobs["mil_fabric_exponent"])
     assert r.measured.da > mil.measured.da + 0.05
     assert r.measured.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
@@ -92,7 +126,7 @@ def test_stiffness_fabric_match_stretches_further(oblique):
 def test_fabric_target_met_with_its_main_direction(oblique):
     t, r = oblique
     m = r.measured
-    assert r.knobs["model"] == "perforated"
+    assert r.knobs["model"] == "nodal" and r.knobs["fabric_match"] == "mil"
     assert abs(m.bv_tv - t.bv_tv) < 0.005
     # the fit runs on the block itself: lengths within the 3 % refit tolerance, DA within the search's 0.02
     assert m.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
@@ -125,7 +159,24 @@ def test_targets_like_copies_the_fabric(oblique):
     t = targets_like(r.measured)
     assert t.da == pytest.approx(r.measured.da)
     assert np.allclose(t.fabric()[1][0], r.measured.fabric_eigenvectors[0])
-    assert t.conn_d_per_mm3 is None and targets_like(r.measured, conn_d=True).conn_d_per_mm3 > 0
+    assert t.conn_d_per_mm3 == pytest.approx(r.measured.conn_d_per_mm3)
+    assert targets_like(r.measured, conn_d=False).conn_d_per_mm3 is None
+
+
+def test_nodal_model_meets_a_reachable_conn_d(oblique):
+    """A Conn.D the model makes at another of its hole sizes (the oblique block's own,
+    times 1.3: between the sizes' Conn.D) is met within the generator's 20 %: the search
+    walks the hole sizes until one lands within 10 %, or keeps the nearest, and on a
+    3 mm block neighbouring sizes differ in Conn.D by ~20-40 %."""
+    t0, r0 = oblique
+    goal = 1.3 * r0.measured.conn_d_per_mm3
+    t = BoneTargets(**TARGETS, da=0.45, main_direction=(1.0, 1.0, 0.0), conn_d_per_mm3=goal)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = generate(t, size_mm=(3.0, 3.0, 3.0), voxel_size_mm=VOXEL, seed=1, fabric="mil")
+    assert r.measured.conn_d_per_mm3 == pytest.approx(goal, rel=0.2)
+    assert abs(r.measured.da - t.da) <= DA_TOLERANCE + 0.01  # the DA search is redone after the hole choice
+    assert r.measured.tb_th_mm == pytest.approx(t.tb_th_mm, rel=0.05)
 
 
 @pytest.mark.parametrize("kw, words", [
@@ -220,7 +271,7 @@ def test_specimen_row_gets_the_default_fabric(tmp_path):
     prov = json.loads(bonesph("specimen", "info", out, "--json").stdout)["provenance"]
     assert prov["targets"]["da"] == pytest.approx(specimen_da(prov["targets"]["bv_tv"]))
     assert prov["targets"]["fabric_eigenvectors"][0] == pytest.approx([0.0, 0.0, 1.0])  # main direction z
-    assert prov["generator_knobs"]["model"] == "perforated"
+    assert prov["generator_knobs"]["model"] == "nodal"
 
 
 def test_twin_bad_input_stops_with_the_limit(tmp_path):
@@ -259,3 +310,22 @@ def test_a_case_with_da_auto_takes_the_femoral_fit_at_its_bv_tv():
     assert _targets(parse_case({"name": "x", "specimen": {**TARGETS, "pool": 4}})).da is None
     with pytest.raises(InputError):
         parse_case({"name": "x", "specimen": {**TARGETS, "da": "most", "pool": 4}})
+
+
+@pytest.mark.parametrize("model, expect", [(None, "perforated"), ("nodal", "nodal")])
+def test_case_files_keep_the_perforated_model_unless_asked(model, expect):
+    """A case file's da builds the perforated sheets of the committed studies (bit for bit
+    on rerun); ``synthetic_model = "nodal"`` asks for the twins' model."""
+    from bonesph.experiment.assemble import build_specimen
+    from bonesph.experiment.case import parse_case
+
+    spec = {"source": "synthetic", "bv_tv": 0.22, "tb_th_mm": 0.14, "tb_sp_mm": 0.42, "da": 0.45,
+            "size_mm": [2.4, 2.4, 2.4], "voxel_size_mm": VOXEL, "pool": 3, "resin_mm": 0.0, "seed": 1}
+    if model:
+        spec["synthetic_model"] = model
+    case = parse_case({"name": "fabric-case", "specimen": spec, "indenter": {"tip": "flat", "diameter_mm": 1.0},
+                       "loading": {"depth_mm": 0.5}}, source="test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        built = build_specimen(case)
+    assert built.provenance["generator_model"] == expect
