@@ -169,7 +169,7 @@ def summarise() -> str:
              "correction); voxel 0.02 mm, real cubes segmented at f >= 63. Twins: "
              "`bonesph.specimen.synthetic.generate(targets_like(real, conn_d=True))` at its defaults: the nodal "
              "sheet model matched to BV/TV, Tb.Th, Tb.Sp, the MIL fabric (eigenvalues and eigenvectors; fabric "
-             "match 'mil') and Conn.D (the hole size). The earlier perforated model's run (fabric match "
+             "match 'balanced': the MIL-matched stretch x 1.1) and Conn.D (the hole size). The earlier perforated model's run (fabric match "
              "'stiffness') is kept in twins_perforated.md.", ""]
     for seed in seeds:
         sub = [r for r in ok if r["seed"] == seed]

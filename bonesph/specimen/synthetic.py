@@ -152,8 +152,9 @@ _HOLES_PINNED = 0.02
 #: Fabric exponent gamma of the first trial: stretch a_i = m_i^(-gamma/2) (measured: the
 #: level cut and the voxels damp the affine prediction gamma = 1 to about 1/1.3) [-].
 FABRIC_EXPONENT = 1.3
-#: Fabric matches: 'mil' (the block's MIL DA = the target's) or 'stiffness' (the stretch
-#: exponent found for the MIL DA times MECHANICAL_FABRIC_FACTOR).
+#: Fabric matches: 'mil' (the block's MIL DA = the target's), 'stiffness' and 'balanced'
+#: (the stretch exponent found for the MIL DA times MECHANICAL_FABRIC_FACTOR or
+#: BALANCED_FABRIC_FACTOR).
 FABRIC_MATCHES = ("stiffness", "mil", "balanced")
 #: Stretch exponent over the MIL-matched one that gives the real bone's mechanical
 #: anisotropy: at the MIL DA of 11 femoral cubes the twins' max/min of C11, C22, C33 was
@@ -614,20 +615,19 @@ def sheet_weight(f: np.ndarray, main_direction, beta: float = 0.0, node_exponent
     Returns:
         w, float32, the shape of f.
     """
-    e = np.asarray(main_direction, dtype=np.float64)
-    e = e / np.linalg.norm(e)
-    g2 = np.zeros_like(f)
-    ge = np.zeros_like(f) if beta else None
-    for ax, c in enumerate(np.float32(v) for v in e[::-1]):  # array axes (z, y, x)
-        d = np.roll(f, -1, axis=ax)
-        d -= np.roll(f, 1, axis=ax)
-        if ge is not None:
-            ge += c * d
-        d *= d
-        g2 += d
-        del d
+    g2 = _grad2_inplace_periodic(f)  # |grad f|^2, unscaled (the scale cancels below)
     np.maximum(g2, np.float32(1e-30), out=g2)
-    if ge is not None:
+    ge = None
+    if beta:
+        e = np.asarray(main_direction, dtype=np.float64)
+        e = e / np.linalg.norm(e)
+        ge = np.zeros_like(f)
+        for ax, c in enumerate(np.float32(v) for v in e[::-1]):  # array axes (z, y, x)
+            d = np.roll(f, -1, axis=ax)
+            d -= np.roll(f, 1, axis=ax)
+            d *= c
+            ge += d
+            del d
         ge *= ge
         ge /= g2  # (n . e)^2
         np.subtract(np.float32(1.0), ge, out=ge)
@@ -1083,7 +1083,7 @@ def generate(targets: BoneTargets, *, size_mm: tuple[float, float, float], voxel
     if perforated:
         knobs = {"model": model, "wavelength_mm": lam, "hole_share": s, "hole_size": hole, "sheet_level": lo,
                  "hole_level": hi, "bandwidth": bandwidth, "hole_bandwidth": HOLE_BANDWIDTH,
-                 "node_exponent": node_exponent if perforated else 0.0, "thickening": beta}
+                 "node_exponent": node_exponent, "thickening": beta}
     else:
         q, coupling = _knob_terms(s)
         knobs = {"wavelength_mm": lam, "shape": s, "band_fraction": q, "gradient_coupling": coupling,
