@@ -18,7 +18,8 @@ import numpy as np
 
 from bonesph.errors import InputError
 from bonesph.experiment.case import SHARED_SPECIMENS_CSV, Case
-from bonesph.experiment.bone_model import bone_section, material_file_bone, partial_volume_scale, scale_exponent
+from bonesph.experiment.bone_model import (bone_section, crush_setup, material_file_bone, partial_volume_scale,
+                                           scale_exponent)
 from bonesph.experiment.material_params import bone_params, resin_params
 
 __all__ = ["Experiment", "build_specimen", "build_experiment", "check_geometry", "bone_params", "resin_params"]
@@ -322,8 +323,10 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
     scale, strain = partial_volume_scale(case, phi, mid == BONE, specimen.provenance)
+    bpar, fraction = crush_setup(case, bmod, bpar, phi, mid == BONE, scale, specimen.provenance)
+    mats[0] = ("bone", bmod, bpar, bone)
     model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading, volumes=vols,
-                        stress_scale=scale, strain_scale=strain)
+                        stress_scale=scale, strain_scale=strain, bone_fraction=fraction)
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
         "resin_particles": int(resin.size), "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
@@ -336,6 +339,8 @@ def build_experiment(case: Case, specimen) -> Experiment:
         "fill_rule": case.specimen.fill_rule,
         "indenter_axis": [float(a) for a in axis],
     }
+    if fraction is not None:
+        derived["densification_exponent"] = float(bpar.densification_exponent)
     if bone_sec.crack_band_mm is not None:  # the softening of this spacing
         derived["bone_fracture_strain"] = float(bpar.fracture_strain)
     if plan is not None:

@@ -8,7 +8,8 @@ import numpy as np
 from bonesph.errors import InputError
 from bonesph.experiment.case import BoneSection, Case, material_file_bone
 
-__all__ = ["bone_section", "material_file_bone", "partial_volume_scale", "scale_exponent", "exponent_of"]
+__all__ = ["bone_section", "material_file_bone", "partial_volume_scale", "scale_exponent", "exponent_of",
+           "crush_setup"]
 
 
 def bone_section(case: Case) -> BoneSection:
@@ -71,3 +72,24 @@ def exponent_of(provenance: dict, quantity: str = "modulus") -> float:
                          "and this specimen has none", "build the specimen from its scan with fill_rule = "
                          "'partial', or give partial_exponent a number (e.g. 2)")
     return float(fit["exponent"])
+
+
+def crush_setup(case: Case, module, params, phi: np.ndarray, is_bone: np.ndarray, scale: np.ndarray | None,
+                specimen_provenance: dict | None = None):
+    """A bone that crushes (a module with ``initial_state``, sph.materials.crushable_bone):
+    its parameters with the densification exponent set (unset: the partial-volume stress
+    exponent rho k, so that a particle crushed to bone fraction phi is the partial-volume
+    particle of phi; 0 under the study's rule) and every particle's bone fraction for the
+    model (None under the study's rule: all full; 1 for resin). Any other bone: (params,
+    None)."""
+    import dataclasses
+
+    if getattr(module, "initial_state", None) is None:
+        return params, None
+    if params.densification_exponent is None:
+        n_d = (float(case.specimen.partial_strength_ratio) * scale_exponent(case, specimen_provenance)
+               if scale is not None else 0.0)
+        params = dataclasses.replace(params, densification_exponent=n_d)
+    if scale is None:
+        return params, None
+    return params, np.where(is_bone, np.clip(np.asarray(phi, float), 1e-12, 1.0), 1.0)

@@ -32,7 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from bonesph.errors import InputError
 from bonesph.experiment.units import convert
 from bonesph.sph.materials.resin import ResinParams
-from bonesph.sph.materials.softened_von_mises import SoftenedVonMisesParams
+from bonesph.sph.materials.crushable_bone import CrushableBoneParams
 from bonesph.sph.settings import SolverSettings
 
 __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "material_file_bone",
@@ -196,15 +196,20 @@ class SpecimenSection(_Section):
 
 _BoneKeys = create_model(
     "_BoneKeys", __base__=_Section, __module__=__name__,
-    model=(Literal["softened_von_mises", "elastic"], "softened_von_mises"),
-    **_keys_of(SoftenedVonMisesParams, types={"curve": Optional[list[tuple[float, float]]]},
+    model=(Literal["softened_von_mises", "crushable_bone", "elastic"], "softened_von_mises"),
+    **_keys_of(CrushableBoneParams, types={"curve": Optional[list[tuple[float, float]]]},
                notes={"curve": "(total strain, stress MPa) from yield",
-                      "nonlocal_radius_mm": "softening by the plastic strain averaged over this radius (0: local)"}))
+                      "nonlocal_radius_mm": "softening by the plastic strain averaged over this radius (0: local)",
+                      "plastic_poisson_ratio": "crushable_bone: plastic Poisson ratio of porous particles",
+                      "densification_exponent": "crushable_bone: n of (phi / phi_0)^n (default: the "
+                                                "partial-volume exponent)"}))
 
 
 class BoneSection(_BoneKeys):
     """The study's softened von Mises bone (SPEC section 3): the model, and every field of
-    SoftenedVonMisesParams (an elastic bone uses E, nu and rho); ``crack_band_mm`` makes
+    SoftenedVonMisesParams (an elastic bone uses E, nu and rho); model 'crushable_bone'
+    the same tissue in partial-volume particles that crush (its two more fields,
+    :mod:`bonesph.sph.materials.crushable_bone`); ``crack_band_mm`` makes
     the softening objective (experiment.material_params.crack_band_fracture_strain)."""
 
     crack_band_mm: Optional[float] = Field(
@@ -219,10 +224,15 @@ class BoneSection(_BoneKeys):
         if self.crack_band_mm is not None:
             if not (math.isfinite(self.crack_band_mm) and self.crack_band_mm > 0):
                 raise ValueError(f"crack_band_mm = {self.crack_band_mm} must be a positive length [mm]")
-            if self.curve is not None or self.model != "softened_von_mises":
+            if self.curve is not None or self.model not in ("softened_von_mises", "crushable_bone"):
                 raise ValueError("crack_band_mm scales the three-parameter softening (yield_stress_mpa, "
                                  "fracture_strain, residual_stress_mpa): give no curve, model softened_von_mises")
-        if self.nonlocal_radius_mm and self.model != "softened_von_mises":
+        crush_keys = {k for k in ("plastic_poisson_ratio", "densification_exponent")
+                      if getattr(self, k) != type(self).model_fields[k].default}  # written-out defaults pass
+        if crush_keys and self.model != "crushable_bone":
+            raise ValueError(f"{', '.join(sorted(crush_keys))} set the crush of model crushable_bone, not "
+                             f"{self.model}: set model = \"crushable_bone\" or leave them out")
+        if self.nonlocal_radius_mm and self.model not in ("softened_von_mises", "crushable_bone"):
             raise ValueError("nonlocal_radius_mm regularises the softening of model softened_von_mises; an elastic "
                              "bone does not soften: leave it out")
         _as_value_error(bone_params, self)

@@ -131,7 +131,7 @@ def compress_cube(case, specimen, *, size_mm: float = 5.0, strain_end: float = 0
     """
     import time
 
-    from bonesph.experiment.bone_model import bone_section, partial_volume_scale
+    from bonesph.experiment.bone_model import bone_section, crush_setup, partial_volume_scale
     from bonesph.experiment.material_params import bone_params
     from bonesph.specimen.model import BONE
     from bonesph.sph.indenters import Indenter
@@ -158,6 +158,7 @@ def compress_cube(case, specimen, *, size_mm: float = 5.0, strain_end: float = 0
     dx = float(specimen.spacing_mm[0])
     bmod, bpar = bone_params(bone_section(case), spacing_mm=dx)
     scale, strain = partial_volume_scale(case, phi, np.ones(x.shape[0], bool), specimen.provenance)
+    bpar, fraction = crush_setup(case, bmod, bpar, phi, np.ones(x.shape[0], bool), scale, specimen.provenance)
     z_lo, z_hi = float(x[:, 2].min()), float(x[:, 2].max())
     bottom = np.flatnonzero(x[:, 2] > z_hi - 0.5 * dx)
     if not np.any(x[:, 2] < z_lo + 0.5 * dx) or bottom.size == 0:
@@ -180,7 +181,7 @@ def compress_cube(case, specimen, *, size_mm: float = 5.0, strain_end: float = 0
                       contact_radius_mm=0.5 * dx, roller=held, roller_axes=axes[held])
     model = build_model(x, spacing_mm=dx, materials=[("bone", bmod, bpar, np.arange(x.shape[0]))],
                         settings=case.solver.settings(), loading=loading, volumes=vols, stress_scale=scale,
-                        strain_scale=strain)
+                        strain_scale=strain, bone_fraction=fraction)
     stp = make_stepper(model)
     n_est = int(math.ceil(period / stp.stable_dt()))
     area = size_mm * size_mm

@@ -34,24 +34,32 @@ def bone_params(section, spacing_mm: float | None = None):
         return elastic, elastic.ElasticParams(youngs_modulus_mpa=section.youngs_modulus_mpa,
                                               poisson_ratio=section.poisson_ratio,
                                               density_t_per_mm3=section.density_t_per_mm3)
+    if section.model == "crushable_bone":
+        from bonesph.sph.materials import crushable_bone as cb
+
+        module, cls = cb, cb.CrushableBoneParams
+        extra = {"plastic_poisson_ratio": section.plastic_poisson_ratio,
+                 "densification_exponent": section.densification_exponent}
+    else:
+        module, cls, extra = svm, svm.SoftenedVonMisesParams, {}
     if section.curve is not None:
         strain = [p[0] for p in section.curve]
         stress = [p[1] for p in section.curve]
-        params = svm.SoftenedVonMisesParams.from_table(
+        params = cls.from_table(
             strain, stress, youngs_modulus_mpa=section.youngs_modulus_mpa, poisson_ratio=section.poisson_ratio,
             density_t_per_mm3=section.density_t_per_mm3)
-        return svm, dataclasses.replace(params, nonlocal_radius_mm=section.nonlocal_radius_mm)
+        return module, dataclasses.replace(params, nonlocal_radius_mm=section.nonlocal_radius_mm, **extra)
     eps_f = section.fracture_strain
     band = section.crack_band_mm if spacing_mm is not None else None
     if band is not None:
         eps_f = crack_band_fracture_strain(eps_f, section.residual_stress_mpa, section.youngs_modulus_mpa,
                                            band, spacing_mm)
     try:
-        return svm, svm.SoftenedVonMisesParams(
+        return module, cls(
             youngs_modulus_mpa=section.youngs_modulus_mpa, poisson_ratio=section.poisson_ratio,
             density_t_per_mm3=section.density_t_per_mm3, yield_stress_mpa=section.yield_stress_mpa,
             fracture_strain=eps_f, residual_stress_mpa=section.residual_stress_mpa,
-            nonlocal_radius_mm=section.nonlocal_radius_mm)
+            nonlocal_radius_mm=section.nonlocal_radius_mm, **extra)
     except InputError as exc:
         if band is None:
             raise

@@ -188,6 +188,13 @@ class Model:
     exponent): the law sees r_i D, so the particle's curve is the material's stretched by
     s_i in stress and 1 / r_i in strain (modulus s_i r_i E, flow stresses s_i sigma_u);
     its wave speed is then c sqrt(s_i r_i).
+
+    ``bone_fraction`` (n,) phi_i of the partial-volume particles (None: every particle
+    full), read by a material that keeps it in its state (``initial_state``, e.g.
+    :mod:`bonesph.sph.materials.crushable_bone`). ``c_ceiling`` [mm/s]: the largest wave
+    speed a particle can reach as it stiffens (a crushable particle densified to full
+    bone), so that the stable step is that of the stiffest state; c_max is the larger of
+    it and c_sound's maximum.
     """
 
     x0: np.ndarray
@@ -207,6 +214,8 @@ class Model:
     original_index: np.ndarray
     stress_scale: np.ndarray | None = None
     strain_scale: np.ndarray | None = None
+    bone_fraction: np.ndarray | None = None
+    c_ceiling: float = 0.0
     constraints: Constraints = field(init=False, repr=False)
     c_max: float = field(init=False, repr=False)
     m_min: float = field(init=False, repr=False)
@@ -223,7 +232,7 @@ class Model:
             object.__setattr__(self, "strain_scale", np.ones(self.n))
         derived = {
             "constraints": Constraints.of(self.loading, self.n),
-            "c_max": float(self.c_sound.max()) if self.n else 0.0,
+            "c_max": max(float(self.c_sound.max()) if self.n else 0.0, float(self.c_ceiling)),
             "m_min": float(self.mass.min()) if self.n else 0.0,
             "indenter_params": (np.ascontiguousarray(self.loading.indenter.pack(), dtype=np.float64)
                                 if hasattr(self.loading.indenter, "pack") else None),
@@ -314,7 +323,8 @@ class State:
 def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tuple[str, ModuleType, Any, np.ndarray]],
                 settings: SolverSettings = SolverSettings(), loading: Loading = Loading(),
                 volumes: np.ndarray | None = None, domain_margin_mm: float | None = None,
-                stress_scale: np.ndarray | None = None, strain_scale: np.ndarray | None = None) -> Model:
+                stress_scale: np.ndarray | None = None, strain_scale: np.ndarray | None = None,
+                bone_fraction: np.ndarray | None = None) -> Model:
     """Assemble a :class:`Model` from particle positions and material assignments.
 
     Args:
@@ -331,6 +341,8 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
             particles; see :class:`Model`); default 1.
         strain_scale: each particle's strain scale r_i > 0 (a partial-volume strength
             exponent apart from the modulus's; see :class:`Model`); default 1.
+        bone_fraction: each particle's bone fraction phi_i in (0, 1] (materials that
+            crush read it; see :class:`Model`); default None (all full).
 
     Particles are stored in the model in cell order (cells of the kernel support, raster
     z-y-x), so that neighbours sit close in memory; ``original_index[k]`` is the index in
@@ -401,12 +413,23 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
     for b in blocks:
         rho0[b.idx] = b.params.density_t_per_mm3 * settings.mass_scaling
         c[b.idx] = b.params.wave_speed / np.sqrt(settings.mass_scaling) * np.sqrt(scale[b.idx] * strain[b.idx])
+    phi = None
+    c_top = 0.0
+    if bone_fraction is not None:
+        phi = np.ascontiguousarray(np.asarray(bone_fraction, dtype=np.float64)[perm])
+        if phi.shape != (n,) or not np.all((phi > 0) & (phi <= 1)):
+            raise InputError("the bone fraction must be one value in (0, 1] per particle",
+                             "give each particle's group bone fraction (1 for resin and full bone)")
+        for b in blocks:  # a particle that stiffens as it crushes: the step of its stiffest state
+            grow = getattr(b.module, "max_stiffening", None)
+            if grow is not None and b.idx.size:
+                c_top = max(c_top, float(np.max(c[b.idx] * np.sqrt(grow(b.params, phi[b.idx])))))
     w_dp = float(kernel_reference(settings.kernel, np.array([spacing_mm]), h)[0][0])
     margin = 20 * spacing_mm if domain_margin_mm is None else domain_margin_mm
     return Model(x0=x0, volume0=vol, rho0=rho0, mass=rho0 * vol, spacing_mm=float(spacing_mm), h=float(h),
                  materials=tuple(blocks), n_state=n_state, c_sound=c, settings=settings, loading=loading,
                  domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp,
-                 original_index=perm, stress_scale=scale, strain_scale=strain)
+                 original_index=perm, stress_scale=scale, strain_scale=strain, bone_fraction=phi, c_ceiling=c_top)
 
 
 def _renumber_loading(lo: Loading, rank: np.ndarray) -> Loading:

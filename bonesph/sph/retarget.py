@@ -36,7 +36,8 @@ __all__ = ["device_function", "registry", "retarget", "compiled", "bind", "unreg
 DEVICE_MODULES = ("bonesph.sph.kernels", "bonesph.sph.pair_physics", "bonesph.sph.revolved_sdf",
                   "bonesph.sph.grid_sdf",
                   "bonesph.sph.contact", "bonesph.sph.particle_loops", "bonesph.sph.second_order_loops",
-                  "bonesph.sph.materials.elastic")
+                  "bonesph.sph.materials.elastic", "bonesph.sph.materials.softened_von_mises",
+                  "bonesph.sph.materials.crushable_bone")
 
 _REGISTRY: dict[str, Callable] = {}
 _COMPILED: dict[str, types.ModuleType] = {}

@@ -103,12 +103,17 @@ class Workspace:
 
 
 def rest_state(model: Model) -> State:
-    """x = x0, v = 0, rho = rho0, sigma = 0, no accelerations yet."""
+    """x = x0, v = 0, rho = rho0, sigma = 0, no accelerations yet; the material state zero
+    except what a material's ``initial_state`` writes."""
     dt_type = np.float64 if model.settings.dtype == "float64" else np.float32
     n = model.n
+    mat = np.zeros((n, model.n_state), dt_type)
+    for b in model.materials:  # a material whose state starts from the particles (crushable_bone)
+        init = getattr(b.module, "initial_state", None)
+        if init is not None:
+            init(mat, b.idx, model.bone_fraction)
     return State(x=model.x0.astype(dt_type).copy(), v=np.zeros((n, 3), dt_type), rho=model.rho0.astype(dt_type).copy(),
-                 sig=np.zeros((n, 3, 3), dt_type), mat=np.zeros((n, model.n_state), dt_type),
-                 acc=np.zeros((n, 3), dt_type), f_contact=np.zeros((n, 3)))
+                 sig=np.zeros((n, 3, 3), dt_type), mat=mat, acc=np.zeros((n, 3), dt_type), f_contact=np.zeros((n, 3)))
 
 
 def _v_reg(model: Model, st: State) -> float:

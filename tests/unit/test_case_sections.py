@@ -94,9 +94,11 @@ def test_resolved_case_and_example_list_every_solver_key():
 def test_material_sections_are_the_material_dataclasses():
     from bonesph.experiment.case import BoneSection, ResinSection
     from bonesph.sph.materials.resin import ResinParams
-    from bonesph.sph.materials.softened_von_mises import SoftenedVonMisesParams
+    from bonesph.sph.materials.crushable_bone import CrushableBoneParams
 
-    for section, params, extra in ((BoneSection, SoftenedVonMisesParams, {"model", "crack_band_mm"}),
+    # the bone section's keys: every field of crushable_bone's parameters (those of
+    # softened_von_mises and its two crush fields)
+    for section, params, extra in ((BoneSection, CrushableBoneParams, {"model", "crack_band_mm"}),
                                    (ResinSection, ResinParams, set())):
         names = [f.name for f in dataclasses.fields(params)]
         assert [k for k in section.model_fields if k not in extra] == names

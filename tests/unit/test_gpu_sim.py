@@ -30,6 +30,7 @@ SCRIPT = textwrap.dedent('''
     dx = 0.1
     x = lattice(5, 5, 4, dx)
     bottom = np.flatnonzero(x[:, 2] > 3 * dx)
+    crush = len(sys.argv) > 3 and sys.argv[3] == "crush"  # porous particles that crush (crushable_bone)
     punch = Indenter.flat(diameter_mm=0.3, centre_xy=(0.25, 0.25), tip_z=0.0)
     walls = {}
     if radius:  # and the x faces on rollers with wall friction (kick_body's Coulomb wall)
@@ -37,9 +38,17 @@ SCRIPT = textwrap.dedent('''
         walls = dict(roller=side, roller_axes=np.array([True, False, False]), roller_friction=0.4)
     lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
                  contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom, **walls)
-    model = single_material_model(x, dx, svm, par, loading=lo,
-                                  settings=quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5,
-                                                                 correction_order=int(sys.argv[1])))
+    settings = quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5, correction_order=int(sys.argv[1]))
+    if crush:
+        from bonesph.sph.materials import crushable_bone as cb
+        from bonesph.sph.model import build_model
+        phi = np.random.default_rng(0).uniform(0.3, 1.0, x.shape[0])
+        par = cb.CrushableBoneParams(yield_stress_mpa=0.02, fracture_strain=0.01, residual_stress_mpa=0.005,
+                                     densification_exponent=2.0)
+        model = build_model(x, spacing_mm=dx, materials=[("bone", cb, par, np.arange(x.shape[0]))],
+                            settings=settings, loading=lo, stress_scale=phi**2, bone_fraction=phi)
+    else:
+        model = single_material_model(x, dx, svm, par, loading=lo, settings=settings)
     cs = make_stepper(model)
     gs = make_stepper(model, device="cuda")
     cpu, gst = cs.state, gs.state
@@ -50,7 +59,7 @@ SCRIPT = textwrap.dedent('''
     def rel(a, b):
         return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
     print("x", rel(g.x, cpu.x)); print("v", rel(g.v, cpu.v)); print("sig", rel(g.sig, cpu.sig))
-    print("force", abs(gst.indenter_force_n - cpu.indenter_force_n) / abs(cpu.indenter_force_n))
+    print("force", abs(gst.indenter_force_n - cpu.indenter_force_n) / max(abs(cpu.indenter_force_n), 1e-300))
     worst = max(rel(g.x, cpu.x), rel(g.v, cpu.v), rel(g.sig, cpu.sig), rel(g.rho, cpu.rho))
     e = max(abs(gst.energy[k] - cpu.energy[k]) / max(abs(cpu.energy["external_work"]), 1e-300) for k in cpu.energy)
     print("WORST", worst, e, cpu.n_contact, float(cpu.mat[:, 0].max()))
@@ -83,6 +92,15 @@ def test_cuda_simulator_matches_cpu_with_nonlocal_softening():
     that has made the bone yield."""
     worst, e, _, k_max, out = _simulated("1", "0.15")
     assert k_max > 0, "the bone must yield for the nonlocal path to be checked"
+    assert worst < 1e-9, out
+    assert e < 1e-9, out
+
+
+def test_cuda_simulator_matches_cpu_with_crushing_bone():
+    """crushable_bone (porous particles: the ellipse's return, the state's bone
+    fraction, the densification) on the device against the CPU."""
+    worst, e, _, k_max, out = _simulated("1", "0.15", "crush")
+    assert k_max > 0, "the bone must yield for the crush to be checked"
     assert worst < 1e-9, out
     assert e < 1e-9, out
 

@@ -19,7 +19,11 @@ of ``if material == ...``):
   oracle.
 
 Modules: :mod:`.elastic` (linear isotropic), :mod:`.softened_von_mises` (the study's
-bone), :mod:`.resin` (the epoxy-putty jacket). Importing them loads neither numba nor
+bone), :mod:`.crushable_bone` (the same tissue in partial-volume particles that crush
+and densify), :mod:`.resin` (the epoxy-putty jacket). A module may also give
+``initial_state(state, idx, bone_fraction)`` (its state from the particles' bone
+fractions) and ``max_stiffening(params, bone_fraction)`` (how much stiffer a particle can
+get, for the stable step). Importing them loads neither numba nor
 any compiled code.
 
 Units: mm, N, MPa, s, t (density in t/mm^3); stress tension-positive.
@@ -27,6 +31,6 @@ Units: mm, N, MPa, s, t (density in t/mm^3); stress tension-positive.
 
 from __future__ import annotations
 
-from bonesph.sph.materials import elastic, resin, softened_von_mises
+from bonesph.sph.materials import crushable_bone, elastic, resin, softened_von_mises
 
-__all__ = ["elastic", "softened_von_mises", "resin"]
+__all__ = ["elastic", "softened_von_mises", "crushable_bone", "resin"]

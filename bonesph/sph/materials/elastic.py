@@ -208,6 +208,27 @@ def jaumann_trial(sig, D, Wsp, dt, lam, g2):
     return s00, s11, s22, s01, s02, s12
 
 
+@device_function
+def store_stress(sig, s00, s11, s22, s01, s02, s12):
+    """Write the six independent components into the symmetric (3, 3) ``sig``."""
+    sig[0, 0] = s00
+    sig[1, 1] = s11
+    sig[2, 2] = s22
+    sig[0, 1] = s01
+    sig[1, 0] = s01
+    sig[0, 2] = s02
+    sig[2, 0] = s02
+    sig[1, 2] = s12
+    sig[2, 1] = s12
+
+
+@device_function
+def scaled_deviator(mean, f, d00, d11, d22, s01, s02, s12):
+    """The stress mean I + f dev (dev = (d00, d11, d22, s01, s02, s12)) as its six
+    components: a return along the deviator (von Mises) or with the mean returned apart."""
+    return mean + f * d00, mean + f * d11, mean + f * d22, f * s01, f * s02, f * s12
+
+
 def stress_update_point(sig, D, Wsp, dt, state, p):
     """One explicit hypoelastic step at one particle, in place.
 
@@ -236,15 +257,7 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
     lam = p[P_LAMBDA]
     g2 = p[P_SHEAR] + p[P_SHEAR]
     s00, s11, s22, s01, s02, s12 = jaumann_trial(sig, D, Wsp, dt, lam, g2)
-    sig[0, 0] = s00
-    sig[1, 1] = s11
-    sig[2, 2] = s22
-    sig[0, 1] = s01
-    sig[1, 0] = s01
-    sig[0, 2] = s02
-    sig[2, 0] = s02
-    sig[1, 2] = s12
-    sig[2, 1] = s12
+    store_stress(sig, s00, s11, s22, s01, s02, s12)
     return 0.0
 
 

@@ -75,8 +75,11 @@ from bonesph.sph.materials.elastic import (
     check_elastic_constants,
     jaumann_elastic_trial,
     jaumann_trial,
+    scaled_deviator,
+    store_stress,
 )
 from bonesph.sph.materials.loops import MaterialLoops
+from bonesph.sph.retarget import device_function
 
 __all__ = [
     "SoftenedVonMisesParams",
@@ -360,6 +363,44 @@ def pack(params: SoftenedVonMisesParams) -> np.ndarray:
     return np.concatenate([np.array(head), k, s]).astype(np.float64)
 
 
+@device_function
+def flow_stress_at(p, k):
+    """The uniaxial flow stress sigma_u(k) of the packed table (:func:`pack`) and the
+    segment j it lies on (k_j <= k < k_{j+1}; m - 1 past the last point)."""
+    m = int(p[P_TABLE_SIZE])
+    kb = P_TABLE
+    sb = P_TABLE + m
+    j = 0
+    while j < m - 1 and p[kb + j + 1] <= k:
+        j += 1
+    if j < m - 1:
+        r = p[sb + j] + (p[sb + j + 1] - p[sb + j]) / (p[kb + j + 1] - p[kb + j]) * (k - p[kb + j])
+    else:
+        r = p[sb + m - 1]
+    return r, j
+
+
+@device_function
+def radial_return(p, k, j, q, g3):
+    """The von Mises return from q = q_tr > sigma_u(k) (k on segment j): the root dk of
+    q - 3 G dk = sigma_u(k + dk) (g3 = 3 G), and the returned q - 3 G dk. The equation
+    is linear on each segment; walk on while the root lies past the segment's end
+    (g(dk) = q - 3 G dk - sigma_u(k + dk) decreases)."""
+    m = int(p[P_TABLE_SIZE])
+    kb = P_TABLE
+    sb = P_TABLE + m
+    dk = 0.0
+    while j < m - 1:
+        h = (p[sb + j + 1] - p[sb + j]) / (p[kb + j + 1] - p[kb + j])
+        dk = (q - p[sb + j] - h * (k - p[kb + j])) / (g3 + h)
+        if k + dk <= p[kb + j + 1]:
+            break
+        j += 1
+    if j == m - 1:
+        dk = (q - p[sb + m - 1]) / g3
+    return dk, q - g3 * dk
+
+
 def stress_update_point(sig, D, Wsp, dt, state, p):
     """One explicit elastoplastic step at one particle, in place (radial return).
 
@@ -399,50 +440,14 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
     d22 = s22 - mean
     q = math.sqrt(3.0 * (0.5 * (d00 * d00 + d11 * d11 + d22 * d22)
                          + s01 * s01 + s02 * s02 + s12 * s12))
-    # Flow stress at the current k: segment j holds k_j <= k < k_{j+1}.
-    m = int(p[P_TABLE_SIZE])
-    kb = P_TABLE
-    sb = P_TABLE + m
-    k = state[0]
-    j = 0
-    while j < m - 1 and p[kb + j + 1] <= k:
-        j += 1
-    if j < m - 1:
-        r = p[sb + j] + (p[sb + j + 1] - p[sb + j]) / (p[kb + j + 1] - p[kb + j]) * (k - p[kb + j])
-    else:
-        r = p[sb + m - 1]
     diss = 0.0
+    r, j = flow_stress_at(p, state[0])
     if q > r:
-        # q - 3 G dk = sigma_j + H_j (k + dk - k_j) on segment j; walk on while the root
-        # lies past the segment's end (g(dk) = q - 3 G dk - sigma_u(k + dk) decreases).
-        dk = 0.0
-        while j < m - 1:
-            h = (p[sb + j + 1] - p[sb + j]) / (p[kb + j + 1] - p[kb + j])
-            dk = (q - p[sb + j] - h * (k - p[kb + j])) / (g3 + h)
-            if k + dk <= p[kb + j + 1]:
-                break
-            j += 1
-        if j == m - 1:
-            dk = (q - p[sb + m - 1]) / g3
-        qn = q - g3 * dk
-        f = qn / q
-        s00 = mean + f * d00
-        s11 = mean + f * d11
-        s22 = mean + f * d22
-        s01 = f * s01
-        s02 = f * s02
-        s12 = f * s12
-        state[0] = k + dk
+        dk, qn = radial_return(p, state[0], j, q, g3)
+        s00, s11, s22, s01, s02, s12 = scaled_deviator(mean, qn / q, d00, d11, d22, s01, s02, s12)
+        state[0] = state[0] + dk
         diss = qn * dk
-    sig[0, 0] = s00
-    sig[1, 1] = s11
-    sig[2, 2] = s22
-    sig[0, 1] = s01
-    sig[1, 0] = s01
-    sig[0, 2] = s02
-    sig[2, 0] = s02
-    sig[1, 2] = s12
-    sig[2, 1] = s12
+    store_stress(sig, s00, s11, s22, s01, s02, s12)
     return diss
 
 
