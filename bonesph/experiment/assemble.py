@@ -319,12 +319,11 @@ def build_experiment(case: Case, specimen) -> Experiment:
                       segments=plan.segments if plan is not None else (),
                       contact_stiffness_n_per_mm=k_contact, contact_radius_mm=0.5 * dx, **support)
     settings = case.solver.settings()
+    scale, strain = partial_volume_scale(case, phi, mid == BONE, specimen.provenance)
+    bpar, fraction = crush_setup(case, bmod, bpar, phi, mid == BONE, scale, specimen.provenance)
     mats = [("bone", bmod, bpar, bone)]
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
-    scale, strain = partial_volume_scale(case, phi, mid == BONE, specimen.provenance)
-    bpar, fraction = crush_setup(case, bmod, bpar, phi, mid == BONE, scale, specimen.provenance)
-    mats[0] = ("bone", bmod, bpar, bone)
     model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading, volumes=vols,
                         stress_scale=scale, strain_scale=strain, bone_fraction=fraction)
     derived = {

@@ -59,7 +59,7 @@ import numpy as np
 from bonesph.errors import InputError
 from bonesph.sph.materials import softened_von_mises as _svm
 from bonesph.sph.materials.elastic import (P_LAMBDA, P_SHEAR, jaumann_elastic_trial, jaumann_trial,
-                                           scaled_deviator, store_stress)
+                                           scaled_deviator, store_stress, von_mises_split)
 from bonesph.sph.materials.loops import MaterialLoops
 from bonesph.sph.materials.softened_von_mises import P_TABLE, P_TABLE_SIZE, flow_stress_at, radial_return
 from bonesph.sph.retarget import device_function
@@ -123,17 +123,18 @@ def pack(params: CrushableBoneParams) -> np.ndarray:
 
 
 def initial_state(state: np.ndarray, idx: np.ndarray, bone_fraction: np.ndarray | None) -> None:
-    """Write ln phi_0 of the particles ``idx`` (0: solid where no fraction is given)."""
+    """Write ln phi_0 of the particles ``idx`` (0: solid where no fraction is given); the
+    fractions are the model's, in (0, 1]."""
     state[idx, S_K] = 0.0
     state[idx, S_EV] = 0.0
-    state[idx, S_LNPHI] = 0.0 if bone_fraction is None else np.log(np.clip(bone_fraction[idx], 1e-12, 1.0))
+    state[idx, S_LNPHI] = 0.0 if bone_fraction is None else np.log(bone_fraction[idx])  # in (0, 1]: build_model
 
 
 def max_stiffening(params: CrushableBoneParams, bone_fraction: np.ndarray) -> np.ndarray:
     """The largest g = phi_0^-n a particle of bone fraction phi_0 can reach (full density):
     its wave speed can grow by sqrt(g) (the model's stable step takes it)."""
     n = params.densification_exponent or 0.0
-    return np.clip(np.asarray(bone_fraction, float), 1e-12, 1.0) ** (-n)
+    return np.asarray(bone_fraction, float) ** (-n)  # in (0, 1]: build_model checks it
 
 
 @device_function
@@ -145,11 +146,10 @@ def ellipse_psi(t, q, pm, a2, b, g3, kb):
 
 
 @device_function
-def ellipse_return(p, k, q, pm, a2, b, g3, kb, se):
+def ellipse_return(p, k, r0, q, pm, a2, b, g3, kb, se):
     """The root t >= 0 of R(t) = Psi(t) - sigma_u(k + t Psi(t)) from sigma_e = se >
-    sigma_u(k) (R(0) > 0): bracketed by doubling, then Illinois regula falsi. Returns
+    r0 = sigma_u(k) (R(0) > 0): bracketed by doubling, then Illinois regula falsi. Returns
     (t, Psi(t)). g3 = 3 G, kb = K (the tissue's)."""
-    r0, j0 = flow_stress_at(p, k)
     lo = 0.0
     flo = se - r0
     hi = 4.0 * flo * b / (se * (g3 + kb * a2)) + 1e-30
@@ -188,7 +188,7 @@ def ellipse_return(p, k, q, pm, a2, b, g3, kb, se):
             side = -1
         if abs(f) <= 1e-13 * se or hi - lo <= 1e-15 * hi:
             break
-    return t, ellipse_psi(t, q, pm, a2, b, g3, kb)
+    return t, psi  # psi = Psi(t): the loop runs at least once
 
 
 def stress_update_point(sig, D, Wsp, dt, state, p):
@@ -221,13 +221,10 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
     gg = p[P_SHEAR] * g
     s00, s11, s22, s01, s02, s12 = jaumann_trial(sig, D, Wsp, dt, lam, gg + gg)
     g3 = 3.0 * p[P_SHEAR]
-    mean = (s00 + s11 + s22) / 3.0
-    d00 = s00 - mean
-    d11 = s11 - mean
-    d22 = s22 - mean
+    mean, d00, d11, d22, q = von_mises_split(s00, s11, s22, s01, s02, s12)
     inv = 1.0 / g
     # the tissue's (divided by g) von Mises stress and pressure
-    q = math.sqrt(3.0 * (0.5 * (d00 * d00 + d11 * d11 + d22 * d22) + s01 * s01 + s02 * s02 + s12 * s12)) * inv
+    q = q * inv
     pm = mean * inv
     k = state[S_K]
     r, j = flow_stress_at(p, k)
@@ -243,7 +240,7 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
         se = math.sqrt((q * q + a2 * pm * pm) / b)
         if se > r:
             kb = p[P_LAMBDA] + 2.0 * p[P_SHEAR] / 3.0
-            t, psi = ellipse_return(p, k, q, pm, a2, b, g3, kb, se)
+            t, psi = ellipse_return(p, k, r, q, pm, a2, b, g3, kb, se)
             fq = 1.0 / (1.0 + g3 * t / b)
             fp = 1.0 / (1.0 + kb * a2 * t / b)
             s00, s11, s22, s01, s02, s12 = scaled_deviator(mean * fp, fq, d00, d11, d22, s01, s02, s12)

@@ -223,6 +223,19 @@ def store_stress(sig, s00, s11, s22, s01, s02, s12):
 
 
 @device_function
+def von_mises_split(s00, s11, s22, s01, s02, s12):
+    """The mean stress, the deviator's diagonal (d00, d11, d22; its off-diagonal is the
+    stress's) and the von Mises equivalent stress q = sqrt(3 J2) of a stress."""
+    mean = (s00 + s11 + s22) / 3.0
+    d00 = s00 - mean
+    d11 = s11 - mean
+    d22 = s22 - mean
+    q = math.sqrt(3.0 * (0.5 * (d00 * d00 + d11 * d11 + d22 * d22)
+                         + s01 * s01 + s02 * s02 + s12 * s12))
+    return mean, d00, d11, d22, q
+
+
+@device_function
 def scaled_deviator(mean, f, d00, d11, d22, s01, s02, s12):
     """The stress mean I + f dev (dev = (d00, d11, d22, s01, s02, s12)) as its six
     components: a return along the deviator (von Mises) or with the mean returned apart."""

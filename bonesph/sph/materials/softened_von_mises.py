@@ -77,6 +77,7 @@ from bonesph.sph.materials.elastic import (
     jaumann_trial,
     scaled_deviator,
     store_stress,
+    von_mises_split,
 )
 from bonesph.sph.materials.loops import MaterialLoops
 from bonesph.sph.retarget import device_function
@@ -434,18 +435,14 @@ def stress_update_point(sig, D, Wsp, dt, state, p):
     g3 = g2 + p[P_SHEAR]
     s00, s11, s22, s01, s02, s12 = jaumann_trial(sig, D, Wsp, dt, lam, g2)
     # Deviator of the trial stress and its von Mises equivalent q = sqrt(3 J2).
-    mean = (s00 + s11 + s22) / 3.0
-    d00 = s00 - mean
-    d11 = s11 - mean
-    d22 = s22 - mean
-    q = math.sqrt(3.0 * (0.5 * (d00 * d00 + d11 * d11 + d22 * d22)
-                         + s01 * s01 + s02 * s02 + s12 * s12))
+    mean, d00, d11, d22, q = von_mises_split(s00, s11, s22, s01, s02, s12)
     diss = 0.0
-    r, j = flow_stress_at(p, state[0])
+    k = state[0]
+    r, j = flow_stress_at(p, k)
     if q > r:
-        dk, qn = radial_return(p, state[0], j, q, g3)
+        dk, qn = radial_return(p, k, j, q, g3)
         s00, s11, s22, s01, s02, s12 = scaled_deviator(mean, qn / q, d00, d11, d22, s01, s02, s12)
-        state[0] = state[0] + dk
+        state[0] = k + dk
         diss = qn * dk
     store_stress(sig, s00, s11, s22, s01, s02, s12)
     return diss
