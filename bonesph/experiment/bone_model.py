@@ -77,17 +77,24 @@ def exponent_of(provenance: dict, quantity: str = "modulus") -> float:
 def crush_setup(case: Case, module, params, phi: np.ndarray, is_bone: np.ndarray, scale: np.ndarray | None,
                 specimen_provenance: dict | None = None):
     """A bone that crushes (a module with ``initial_state``, sph.materials.crushable_bone):
-    its parameters with the densification exponent set (unset: the partial-volume stress
-    exponent rho k, so that a particle crushed to bone fraction phi is the partial-volume
-    particle of phi; 0 under the study's rule) and every particle's bone fraction for the
-    model (None under the study's rule: all full; 1 for resin). Any other bone: (params,
-    None)."""
+    its parameters with the densification exponent set and every particle's bone fraction
+    for the model (None under the study's rule: all full; 1 for resin). Any other bone:
+    (params, None).
+
+    The exponent, when unset, is min(1, rho) k (k the partial-volume exponent, rho the
+    strength ratio; 0 under the study's rule). The one factor g = (phi / phi_0)^n scales a
+    particle's moduli (phi_0^k at rest) and its flow stresses (phi_0^(rho k)) alike, so at
+    full density they are phi_0^(k - n) and phi_0^(rho k - n) of the solid tissue's: n =
+    min(1, rho) k is the largest exponent that keeps both at or below the solid's, and at
+    rho = 1 (the default) a particle crushed to phi is the partial-volume particle of phi.
+    (rho k with rho > 1 made the densified particle stiffer than solid bone, and the
+    stable step shorter: 13,568 steps against 7,823 on the 0.277 mm specimen 1 at rho 1.3.)"""
     import dataclasses
 
     if getattr(module, "initial_state", None) is None:
         return params, None
     if params.densification_exponent is None:
-        n_d = (float(case.specimen.partial_strength_ratio) * scale_exponent(case, specimen_provenance)
+        n_d = (min(1.0, float(case.specimen.partial_strength_ratio)) * scale_exponent(case, specimen_provenance)
                if scale is not None else 0.0)
         params = dataclasses.replace(params, densification_exponent=n_d)
     if scale is None:

@@ -201,8 +201,9 @@ _BoneKeys = create_model(
                notes={"curve": "(total strain, stress MPa) from yield",
                       "nonlocal_radius_mm": "softening by the plastic strain averaged over this radius (0: local)",
                       "plastic_poisson_ratio": "crushable_bone: plastic Poisson ratio of porous particles",
-                      "densification_exponent": "crushable_bone: n of (phi / phi_0)^n (default: the "
-                                                "partial-volume exponent)"}))
+                      "densification_exponent": "crushable_bone: n of (phi / phi_0)^n (default: "
+                                                "min(1, rho) k of the partial-volume particle; 0: no "
+                                                "stiffening)"}))
 
 
 class BoneSection(_BoneKeys):

@@ -211,3 +211,26 @@ def test_a_crushing_block_closes_the_energy_ledger():
     assert st.mat[:, 1].min() < -0.01  # crushed
     assert st.energy["plastic_dissipation"] > 0.1 * st.energy["external_work"]
     assert abs(energy_balance(st)["balance_error_rel"]) < 0.01
+
+
+@pytest.mark.parametrize("rho", [0.5, 1.0, 1.3])
+def test_the_default_densification_keeps_the_dense_particle_at_or_below_solid_bone(rho):
+    """crush_setup's default n = min(1, rho) k: at full density the moduli are phi_0^(k - n)
+    and the flow stresses phi_0^(rho k - n) of the solid tissue's (g = phi_0^-n on the
+    partial-volume scales phi_0^k, phi_0^(rho k)); the larger of the two is exactly 1 (the
+    dense particle is solid bone in the quantity that reaches it), neither passes 1."""
+    from bonesph.experiment.bone_model import crush_setup
+    from bonesph.experiment.case import parse_case
+
+    k = 2.0
+    case = parse_case({"specimen": {"bv_tv": 0.18, "tb_th_mm": 0.22, "tb_sp_mm": 0.54, "fill_rule": "partial",
+                                    "partial_exponent": k, "partial_strength_ratio": rho},
+                       "materials": {"bone": {"model": "crushable_bone"}}})
+    phi0 = np.array([0.2, 0.5, 1.0])
+    par, frac = crush_setup(case, cb, cb.CrushableBoneParams(**FITTED), phi0, np.ones(3, bool), phi0 ** (rho * k))
+    assert par.densification_exponent == pytest.approx(min(1.0, rho) * k, rel=1e-15)
+    assert np.array_equal(frac, phi0)
+    g_max = cb.max_stiffening(par, frac)
+    moduli, strength = phi0 ** k * g_max, phi0 ** (rho * k) * g_max
+    assert np.all(moduli <= 1.0 + 1e-12) and np.all(strength <= 1.0 + 1e-12)
+    assert np.allclose(np.maximum(moduli, strength), 1.0, rtol=1e-12)

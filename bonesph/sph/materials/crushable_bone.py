@@ -29,9 +29,9 @@ for open-cell foams and trabecular bone under crush, hence the default), and alp
 for solid tissue: a particle with phi_0 = 1, or one crushed to full density, is the
 softened von Mises tissue, bit for bit (the same return, :func:`radial_return`).
 Densification: moduli and flow stress scale by g = (phi / phi_0)^n (n the densification
-exponent, by default the partial-volume stress exponent, so that phi_0^k g = phi^k: a
-crushed particle is the partial-volume particle of its new bone fraction, and at full
-density solid bone). g is taken at the start of each step (explicit in e_v; its change
+exponent, by default min(1, rho) k of the partial-volume particle, so that at rho = 1
+phi_0^k g = phi^k: a crushed particle is the partial-volume particle of its new bone
+fraction, and at full density solid bone; experiment.bone_model.crush_setup). g is taken at the start of each step (explicit in e_v; its change
 per step is n |de_v|, a few 1e-5 in the runs). Only compaction hardens: g uses
 min(e_v, 0), so a particle dilated in tension (e_v > 0) first closes what it opened.
 
