@@ -2,7 +2,8 @@
 
 Objective: the mean absolute percentage error of the predicted forces at every 1 mm
 (after the 5 N re-zeroing) against the measured ones, over the calibration specimens
-(the study's criterion: below 20 %).
+(the study's criterion: below 20 %). A study with several microstructure seeds is scored
+on each specimen's median over its seeds, as ``bonesph stats`` scores a study.
 
 Search: a parallel compass (pattern) search in the logarithms of the parameters
 (Torczon 1997, SIAM J Optim 7:1): from the current point every parameter is tried one
@@ -87,17 +88,24 @@ def _shape_to_params(theta: dict, base: dict, scale_free: bool) -> dict:
 
 
 def _score(scale: float, curves: list[tuple], measured, zero_force_n: float) -> float:
-    """MAPE [%] of the predicted forces scaled by ``scale`` (re-zeroed again)."""
+    """MAPE [%] of the predicted forces scaled by ``scale`` (re-zeroed again). Where a
+    specimen has several curves (microstructure seeds) its prediction is their median at
+    each mm over the curves that reach it, as in the study's predicted_forces.csv, which
+    is what ``bonesph stats`` scores."""
     from bonesph.analysis.curve import processed_curve
 
-    errs = []
+    at: dict = {}  # (row, mm) -> forces of the curves that reach it
     for row, d, f in curves:
         proc = processed_curve(d, scale * f, zero_force_n=zero_force_n)
-        pred = {round(p["displacement_mm"], 6): p["force_n"] for p in proc["forces_at_mm"]}
+        for p in proc["forces_at_mm"]:
+            at.setdefault((row, round(p["displacement_mm"], 6)), []).append(p["force_n"])
+    errs = []
+    for row in dict.fromkeys(r for r, _, _ in curves):
         sel = measured.specimen == row
         for dm, fm in zip(measured.displacement_mm[sel], measured.force_n[sel]):
-            fp = pred.get(round(float(dm), 6))
-            errs.append(abs((fp if fp is not None else 0.0) - fm) / abs(fm))  # a missing point counts 100 %
+            fs = at.get((row, round(float(dm), 6)))
+            fp = float(np.median(fs)) if fs else 0.0  # a point no curve reaches counts 100 %
+            errs.append(abs(fp - fm) / abs(fm))
     return 100.0 * float(np.mean(errs)) if errs else math.inf
 
 

@@ -446,3 +446,29 @@ def test_confined_compression_of_a_dense_cube_gives_the_constrained_modulus_and_
     k = e / (3 * (1 - 2 * nu))
     eps_star = (s_y * (1 - k / m) + 0.002 * m) / (m - k)
     assert abs(res.yield_stress_mpa / (m * (eps_star - 0.002)) - 1) < 0.7 / n
+
+
+def test_a_calibration_scores_each_specimens_seed_median(tmp_path):
+    """Several curves of one specimen (microstructure seeds) are scored as their median at
+    every mm (what the study's predicted_forces.csv holds and bonesph stats scores), not as
+    separate predictions; one curve is scored as itself; a mm no curve reaches counts 100 %."""
+    from bonesph.analysis.agreement import read_forces
+    from bonesph.experiment.calibrate import _score
+
+    path = tmp_path / "m.csv"
+    path.write_text("specimen,tip,displacement_mm,force_N\n1,flat,1,10\n1,flat,2,20\n1,flat,3,30\n")
+    measured = read_forces(path)
+    d = np.linspace(0.0, 4.0, 401)
+
+    def curve(c):  # 5 N at d = 0.5 (the re-zeroing point), then c N per mm
+        return 5.0 + c * (d - 0.5)
+
+    # re-zeroed at 1 / 2 / 3 mm: 5 + c, 5 + 2c, 5 + 3c; the median of c = 3, 5, 9 is c = 5
+    seeds = [(1, d, curve(c)) for c in (3.0, 9.0, 5.0)]
+    errs_median = [abs(5 + 5 * j - 10 * j) / (10 * j) for j in (1, 2, 3)]
+    assert _score(1.0, seeds, measured, 5.0) == pytest.approx(100 * np.mean(errs_median), rel=1e-9)
+    assert _score(1.0, [seeds[2]], measured, 5.0) == pytest.approx(100 * np.mean(errs_median), rel=1e-9)
+    short = d <= 2.6  # reaches 1 and 2 mm after the re-zeroing, not 3
+    errs_short = [abs(5 + 5 * j - 10 * j) / (10 * j) for j in (1, 2)] + [1.0]
+    assert _score(1.0, [(1, d[short], curve(5.0)[short])], measured, 5.0) == pytest.approx(
+        100 * np.mean(errs_short), rel=1e-9)
