@@ -33,6 +33,23 @@ def neck_modulus_mpa(rho: float) -> float:
 NECK_YIELD_STRAIN = 0.0085  # Morgan & Keaveny 2001, femoral neck, compression (SD 0.0010)
 
 
+def _kept(folder: Path, a):
+    """A compression this script wrote before with the same cube and strain (a stopped run
+    resumes past it), or None."""
+    import json
+    from types import SimpleNamespace
+
+    path = folder / "compression.json"
+    if not path.exists():
+        return None
+    rec = json.loads(path.read_text(encoding="utf-8"))
+    last = (folder / "stress_strain.csv").read_text(encoding="utf-8").split()[-1]
+    reached = float(last.split(",")[0])  # the last sample's platen strain, one sample short of the end
+    if rec.get("cube_mm") != a.size or abs(reached - a.strain) > 0.02 * a.strain:
+        return None
+    return SimpleNamespace(**rec)
+
+
 def main() -> None:
     from bonesph.experiment.assemble import bone_params, build_specimen
     from bonesph.experiment.bone_model import bone_section
@@ -58,14 +75,17 @@ def main() -> None:
     rows = []
     for name, row, raw in cases:
         case = parse_case(raw, source=name)
-        spec = build_specimen(case)
-        res = compress_cube(case, spec, size_mm=a.size, strain_end=a.strain)
-        write_compression(a.out.parent / a.out.stem / name, res, title=f"{name}: {a.size:g} mm cube")
-        conf = None
-        if a.confined:
-            conf = compress_cube(case, spec, size_mm=a.size, strain_end=a.strain, confined=True)
-            write_compression(a.out.parent / a.out.stem / f"{name}-confined", conf,
-                              title=f"{name}: {a.size:g} mm cube, confined")
+        folder = a.out.parent / a.out.stem / name
+        res, conf = _kept(folder, a), (_kept(folder.with_name(f"{name}-confined"), a) if a.confined else None)
+        if res is None or (a.confined and conf is None):
+            spec = build_specimen(case)
+            if res is None:
+                res = compress_cube(case, spec, size_mm=a.size, strain_end=a.strain)
+                write_compression(folder, res, title=f"{name}: {a.size:g} mm cube")
+            if a.confined and conf is None:
+                conf = compress_cube(case, spec, size_mm=a.size, strain_end=a.strain, confined=True)
+                write_compression(folder.with_name(f"{name}-confined"), conf,
+                                  title=f"{name}: {a.size:g} mm cube, confined")
         _, bpar = bone_params(bone_section(case))
         rho = res.bv_tv * bpar.density_t_per_mm3 * 1e9  # t/mm^3 -> g/cm^3
         e_pub = neck_modulus_mpa(rho)
