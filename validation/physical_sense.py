@@ -33,9 +33,10 @@ def neck_modulus_mpa(rho: float) -> float:
 NECK_YIELD_STRAIN = 0.0085  # Morgan & Keaveny 2001, femoral neck, compression (SD 0.0010)
 
 
-def _kept(folder: Path, a):
-    """A compression this script wrote before with the same cube and strain (a stopped run
-    resumes past it), or None."""
+def _kept(folder: Path, a, confined: bool):
+    """A compression this script wrote before into ``folder`` with the same cube, strain and
+    confinement (a stopped run resumes past it; the material is not recorded there, so give a
+    new --out for another study file), or None."""
     import json
     from types import SimpleNamespace
 
@@ -45,8 +46,9 @@ def _kept(folder: Path, a):
     rec = json.loads(path.read_text(encoding="utf-8"))
     last = (folder / "stress_strain.csv").read_text(encoding="utf-8").split()[-1]
     reached = float(last.split(",")[0])  # the last sample's platen strain, one sample short of the end
-    if rec.get("cube_mm") != a.size or abs(reached - a.strain) > 0.02 * a.strain:
+    if rec.get("cube_mm") != a.size or rec.get("confined") != confined or abs(reached - a.strain) > 0.02 * a.strain:
         return None
+    print(f"kept: {folder} (delete it to compress again)", flush=True)
     return SimpleNamespace(**rec)
 
 
@@ -76,7 +78,8 @@ def main() -> None:
     for name, row, raw in cases:
         case = parse_case(raw, source=name)
         folder = a.out.parent / a.out.stem / name
-        res, conf = _kept(folder, a), (_kept(folder.with_name(f"{name}-confined"), a) if a.confined else None)
+        res = _kept(folder, a, False)
+        conf = _kept(folder.with_name(f"{name}-confined"), a, True) if a.confined else None
         if res is None or (a.confined and conf is None):
             spec = build_specimen(case)
             if res is None:

@@ -31,9 +31,10 @@ softened von Mises tissue, bit for bit (the same return, :func:`radial_return`).
 Densification: moduli and flow stress scale by g = (phi / phi_0)^n (n the densification
 exponent, by default min(1, rho) k of the partial-volume particle, so that at rho = 1
 phi_0^k g = phi^k: a crushed particle is the partial-volume particle of its new bone
-fraction, and at full density solid bone; experiment.bone_model.crush_setup). g is taken at the start of each step (explicit in e_v; its change
-per step is n |de_v|, a few 1e-5 in the runs). Only compaction hardens: g uses
-min(e_v, 0), so a particle dilated in tension (e_v > 0) first closes what it opened.
+fraction, and at full density solid bone; experiment.bone_model.crush_setup). g is taken
+at the start of each step (explicit in e_v; its change per step is n |de_v|, a few 1e-5
+in the runs). Only compaction hardens: g uses min(e_v, 0), so a particle dilated in
+tension (e_v > 0) first closes what it opened.
 
 Return (one explicit step; Simo & Hughes 1998 ch. 3 for the structure): the elastic
 trial with moduli g lambda, g G after the Jaumann rotation; divided by g, the problem is
