@@ -55,6 +55,13 @@ def main() -> None:
     ap.add_argument("--friction", type=float, default=0.15)
     ap.add_argument("--depth", type=float, default=8.0, help="indentation depth [mm]")
     ap.add_argument("--nu-p", type=float, default=0.0, help="plastic Poisson ratio of the crushable bone")
+    ap.add_argument("--av-alpha", type=float, default=1.0, help="Monaghan viscosity, linear term (solver.av_alpha)")
+    ap.add_argument("--av-reconstruct", action="store_true",
+                    help="the viscosity on each pair's approach less its linear part (solver.av_reconstruct)")
+    ap.add_argument("--speed-fraction", type=float, default=0.01,
+                    help="indenter speed over the tissue's P-wave speed (loading.speed_fraction)")
+    ap.add_argument("--diameter", type=float, default=5.0,
+                    help="tip diameter [mm]; 15 covers the block's 10 x 10 mm face: confined compression")
     ap.add_argument("--tips", nargs="+", default=["flat", "cone"], choices=["flat", "cone"])
     ap.add_argument("--out", type=Path, default=HERE / "foam-tips")
     a = ap.parse_args()
@@ -67,17 +74,21 @@ def main() -> None:
             "residual_stress_mpa": f_y, "fracture_strain": 0.5, "densification_exponent": 0.0,
             "plastic_poisson_ratio": a.nu_p}
     sigma_c = f_y * a.phi ** a.k  # the block's uniaxial crush stress (the ellipse is normalised on it)
-    area = math.pi * 2.5 ** 2
+    area = min(math.pi * (a.diameter / 2) ** 2, 100.0)  # the block's face is 10 x 10 mm
     half = math.radians(27.5)
     curves = {}
-    tag = f"{a.spacing:g}mm_phi{a.phi:g}" + (f"_nup{a.nu_p:g}" if a.nu_p else "")
+    tag = (f"{a.spacing:g}mm_phi{a.phi:g}" + (f"_nup{a.nu_p:g}" if a.nu_p else "")
+           + (f"_av{a.av_alpha:g}" if a.av_alpha != 1.0 else "") + ("_avrec" if a.av_reconstruct else "")
+           + (f"_v{a.speed_fraction:g}" if a.speed_fraction != 0.01 else "")
+           + (f"_d{a.diameter:g}" if a.diameter != 5.0 else ""))
     for tip in a.tips:
         case = parse_case({"name": f"foam-{tip}",
                            "specimen": {"source": "file", "path": str(spec_path), "jacket": "wall",
                                         "fill_rule": "partial", "partial_exponent": a.k},
-                           "indenter": {"tip": tip, "diameter_mm": 5.0, "vertex_angle_deg": 55.0,
+                           "indenter": {"tip": tip, "diameter_mm": a.diameter, "vertex_angle_deg": 55.0,
                                         "friction": a.friction},
-                           "loading": {"depth_mm": a.depth},
+                           "loading": {"depth_mm": a.depth, "speed_fraction": a.speed_fraction},
+                           "solver": {"av_alpha": a.av_alpha, "av_reconstruct": a.av_reconstruct},
                            "materials": {"bone": bone},
                            "output": {"sample_mm": 0.05, "density_mm": 2.0, "snapshot_mm": 4.0, "frame_mm": 1.0,
                                       "video": False}},

@@ -409,6 +409,7 @@ _SOLVER_NOTES = {
     "correction_min_pivot": "order 2 falls back to order 1 where a moment-matrix pivot is below this",
     "av_alpha": "Monaghan artificial viscosity, linear term (0 for wave propagation)",
     "av_beta": "... its quadratic term (shocks only)",
+    "av_reconstruct": "viscosity on the approach less its linear part only (noise, jumps)",
     "artificial_stress_eps": "Gray-Monaghan-Swift artificial stress (0 = off)",
     "artificial_stress_n": "... its exponent n (GMS: 4)",
     "xsph_eps": "XSPH velocity smoothing (0 = off)",

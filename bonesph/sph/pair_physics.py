@@ -10,9 +10,50 @@ import math
 
 from bonesph.sph.retarget import device_function
 
-__all__ = ["monaghan_viscosity", "inv3_or_identity", "sym_eig3", "pinv3", "regularised_inverse",
+__all__ = ["monaghan_viscosity", "viscosity_of_approach", "reconstructed_approach", "inv3_or_identity", "sym_eig3", "pinv3", "regularised_inverse",
            "correction_inverse",
            "artificial_stress_tensor", "moment_rows9"]
+
+
+@device_function
+def viscosity_of_approach(vr, r2, h, c_mean, rho_mean, alpha, beta):
+    """Monaghan's Pi_ij (monaghan_viscosity) from the pair's approach vr = v_ij . x_ij and
+    r^2: 0 for vr >= 0."""
+    vr = 0.0 * vr if vr >= 0.0 else vr
+    den = r2 + 0.01 * h * h
+    hv = h * vr
+    return hv * (beta * hv - alpha * c_mean * den) / (rho_mean * den * den)
+
+
+@device_function
+def reconstructed_approach(i, j, dx, dy, dz, vr, L):
+    """The approach v_ij . x_ij less the part the velocity field's linear part explains:
+    what the viscosity damps when solver.av_reconstruct is on.
+
+    Monaghan's viscosity acts on the whole velocity difference, so a smooth compression
+    (a crush front, the bone under an implant) pays a bulk viscous stress of about
+    alpha rho c h |grad v|, proportional to the loading rate and to h: the rate and
+    resolution dependence of a quasi-static run. With the velocity gradients L_i, L_j of
+    both particles (the step's own), the linear field predicts a_i = x_ij . L_i x_ij and
+    a_j; their limited mean, phi (a_i + a_j) / 2 with phi = 2 a_i a_j / (a_i^2 + a_j^2)
+    (1 where the two agree, falling to 0 where they differ or change sign: a jump or
+    particle noise, which keep the full viscosity), is taken off vr (the idea of
+    Christensen 1990's and Frontiere, Raskin & Owen 2017's (J Comput Phys 332:160)
+    reconstructed viscosities, written here for the pair approach). The result is the
+    less approaching of vr and the reconstruction, so the viscosity never exceeds
+    Monaghan's and its dissipation stays >= 0."""
+    ai = (dx * (L[i, 0, 0] * dx + L[i, 0, 1] * dy + L[i, 0, 2] * dz)
+          + dy * (L[i, 1, 0] * dx + L[i, 1, 1] * dy + L[i, 1, 2] * dz)
+          + dz * (L[i, 2, 0] * dx + L[i, 2, 1] * dy + L[i, 2, 2] * dz))
+    aj = (dx * (L[j, 0, 0] * dx + L[j, 0, 1] * dy + L[j, 0, 2] * dz)
+          + dy * (L[j, 1, 0] * dx + L[j, 1, 1] * dy + L[j, 1, 2] * dz)
+          + dz * (L[j, 2, 0] * dx + L[j, 2, 1] * dy + L[j, 2, 2] * dz))
+    prod = ai * aj
+    phi = 0.0 * prod
+    if prod > 0.0:  # then ai^2 + aj^2 > 0
+        phi = 2.0 * prod / (ai * ai + aj * aj)
+    vr2 = vr - 0.5 * phi * (ai + aj)
+    return vr2 if vr2 > vr else vr
 
 
 @device_function
@@ -28,11 +69,8 @@ def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta)
     # pair loop has no unpredictable branch (half the pairs approach); NaN stays NaN
     # one division: Pi = mu (beta mu - alpha c) / rho = hv (beta hv - alpha c den) /
     # (rho den^2) with hv = h v.x, den = r^2 + 0.01 h^2 (the pair loop's only divisions)
-    vr = vx * dx + vy * dy + vz * dz
-    vr = 0.0 * vr if vr >= 0.0 else vr
-    den = dx * dx + dy * dy + dz * dz + 0.01 * h * h
-    hv = h * vr
-    return hv * (beta * hv - alpha * c_mean * den) / (rho_mean * den * den)
+    return viscosity_of_approach(vx * dx + vy * dy + vz * dz, dx * dx + dy * dy + dz * dz, h, c_mean, rho_mean,
+                                 alpha, beta)
 
 
 @device_function

@@ -35,7 +35,8 @@ from bonesph.sph.kernels import kernel_pair
 from bonesph.sph.pair_physics import (
     artificial_stress_tensor,
     correction_inverse,
-    monaghan_viscosity,
+    reconstructed_approach,
+    viscosity_of_approach,
 )
 from bonesph.sph.retarget import device_function
 
@@ -347,11 +348,13 @@ def own_stress_term(i, B):
 
 
 @device_function
-def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha, av_beta, as_n, w_dp):
+def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha, av_beta, as_n, w_dp, L,
+                       av_recon):
     """The stabilisation terms of pair (i, j) in the momentum sum of i, with (g0, g1, g2)
     = grad_i W_ij: (s0, s1, s2) to add to the bracket [...] . grad_i W_ij (-Pi_ij grad W
     + f^n (R_i + R_j) grad W), and the pair's viscous and artificial-stress powers, half
-    of each to i [mJ/s]."""
+    of each to i [mJ/s]. With av_recon > 0 the viscosity acts on the approach less its
+    linear part (pair_physics.reconstructed_approach, L the velocity gradients)."""
     s0 = 0.0 * x[i, 0]
     s1 = 0.0 * x[i, 0]
     s2 = 0.0 * x[i, 0]
@@ -361,8 +364,14 @@ def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_a
     vy = v[i, 1] - v[j, 1]
     vz = v[i, 2] - v[j, 2]
     if av_alpha > 0.0 or av_beta > 0.0:
-        pi_ij = monaghan_viscosity(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], vx, vy, vz, h,
-                                   0.5 * (c_sound[i] + c_sound[j]), 0.5 * (rho[i] + rho[j]), av_alpha, av_beta)
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        vr = vx * dx + vy * dy + vz * dz
+        if av_recon > 0.0 and vr < 0.0:
+            vr = reconstructed_approach(i, j, dx, dy, dz, vr, L)
+        pi_ij = viscosity_of_approach(vr, dx * dx + dy * dy + dz * dz, h, 0.5 * (c_sound[i] + c_sound[j]),
+                                      0.5 * (rho[i] + rho[j]), av_alpha, av_beta)
         s0 -= pi_ij * g0
         s1 -= pi_ij * g1
         s2 -= pi_ij * g2
@@ -387,7 +396,7 @@ def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_a
 
 
 @device_function
-def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta, as_n, w_dp):
+def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta, as_n, w_dp, L, av_recon):
     """The momentum term of pair (i, j): t = [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] .
     grad_i W_ij with B = sigma C / rho^2 (stress_term_body), so that i gets m_j t and j
     gets -m_i t (every factor in the bracket is symmetric in i, j and grad_j W_ji =
@@ -401,7 +410,7 @@ def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_
     das = 0.0 * t0
     if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
         s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha,
-                                                  av_beta, as_n, w_dp)
+                                                  av_beta, as_n, w_dp, L, av_recon)
         t0 += s0
         t1 += s1
         t2 += s2
@@ -410,7 +419,7 @@ def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_
 
 @device_function
 def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
-                power_av, power_as):
+                power_av, power_as, L, av_recon):
     """Acceleration of particle i [mm/s^2] over its full neighbour row:
     a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij (pair_force);
     power_av[i] viscous dissipation rate and power_as[i] artificial-stress power (half of
@@ -424,7 +433,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha,
     for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
         t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
-                                          as_n, w_dp)
+                                          as_n, w_dp, L, av_recon)
         a0 += m[j] * t0
         a1 += m[j] * t1
         a2 += m[j] * t2
@@ -438,7 +447,8 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha,
 
 
 @device_function
-def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P):
+def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P, L,
+                     av_recon):
     """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
     particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
     pair's half-powers to P[:, 3] (viscous) and P[:, 4] (artificial stress) of both. P
@@ -457,7 +467,7 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_a
         if j < i:
             continue
         t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
-                                          as_n, w_dp)
+                                          as_n, w_dp, L, av_recon)
         mj = m[j]
         a0 += mj * t0
         a1 += mj * t1

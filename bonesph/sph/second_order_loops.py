@@ -140,7 +140,7 @@ def stress_term2_body(i, sig, A3, rho, S2):
 
 @device_function
 def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
-                 power_av, power_as, P):
+                 power_av, power_as, P, L, av_recon):
     """Acceleration of particle i with the second-order correction [mm/s^2]:
     a_i = sum_j m_j [sig_i g_ij / rho_i^2 - sig_j g_ji / rho_j^2 + stabilisation], the
     transpose of gradient2_body's gradient (so the internal power is -sum V sig : L, as
@@ -172,7 +172,7 @@ def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alph
         if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
             g0, g1, g2 = pair_gradient(i, j, p, x, fw)
             s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w,
-                                                      av_alpha, av_beta, as_n, w_dp)
+                                                      av_alpha, av_beta, as_n, w_dp, L, av_recon)
             t0 += s0
             t1 += s1
             t2 += s2

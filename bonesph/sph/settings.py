@@ -58,6 +58,13 @@ class SolverSettings:
             it acts only between approaching particles, and its dissipation is booked in
             the energy balance. Use 0 for wave-propagation checks.
         av_beta: Monaghan viscosity, quadratic term (shocks only); 0 for quasi-static.
+        av_reconstruct: the viscosity damps only the part of each pair's approach that the
+            velocity field's linear part does not explain (pair_physics.reconstructed_approach):
+            particle noise and jumps keep it, a smooth compression does not pay it. Off by
+            default (Monaghan's, on the whole approach). Issue 17: with Monaghan's at
+            alpha 1 the viscosity took 10-37 % of the external work of the indentation runs,
+            more at coarser spacing, and a uniform crushable block's flat-punch force fell
+            17-25 % with alpha 0.2 (validation/foam_tips.py).
         artificial_stress_eps: Gray-Monaghan-Swift epsilon (0.3 in their paper); 0 turns
             it off (default). It counters the tensile instability of the uncorrected
             scheme; with the corrected kernel it injected energy into the oscillating
@@ -90,6 +97,7 @@ class SolverSettings:
     correction_min_pivot: float = 1e-3
     av_alpha: float = 1.0
     av_beta: float = 0.0
+    av_reconstruct: bool = False
     artificial_stress_eps: float = 0.0
     artificial_stress_n: int = 4
     xsph_eps: float = 0.0

@@ -38,7 +38,8 @@ SCRIPT = textwrap.dedent('''
         walls = dict(roller=side, roller_axes=np.array([True, False, False]), roller_friction=0.4)
     lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
                  contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom, **walls)
-    settings = quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5, correction_order=int(sys.argv[1]))
+    settings = quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5, correction_order=int(sys.argv[1]),
+                                     av_reconstruct=crush)  # the crushing run checks the reconstructed viscosity too
     if crush:
         from bonesph.sph.materials import crushable_bone as cb
         from bonesph.sph.model import build_model
@@ -98,7 +99,8 @@ def test_cuda_simulator_matches_cpu_with_nonlocal_softening():
 
 def test_cuda_simulator_matches_cpu_with_crushing_bone():
     """crushable_bone (porous particles: the ellipse's return, the state's bone
-    fraction, the densification) on the device against the CPU."""
+    fraction, the densification), with the reconstructed viscosity (solver.av_reconstruct),
+    on the device against the CPU."""
     worst, e, _, k_max, out = _simulated("1", "0.15", "crush")
     assert k_max > 0, "the bone must yield for the crush to be checked"
     assert worst < 1e-9, out

@@ -75,8 +75,9 @@ def test_a_non_finite_position_stops_the_neighbour_search_naming_the_particle(ba
         build_neighbours(x, 0.12, 0)
 
 
+@pytest.mark.parametrize("recon", [0.0, 1.0])
 @pytest.mark.parametrize("order", [1, 2])
-def test_momentum_is_conserved_by_the_pair_forces(order):
+def test_momentum_is_conserved_by_the_pair_forces(order, recon):
     # Each pair term is antisymmetric in (i, j) (first order: (B_i + B_j) . grad_i W_ij;
     # second order: sig_i g_ij / rho_i^2 - sig_j g_ji / rho_j^2), so sum_i m_i a_i = 0 to
     # round-off for any stress.
@@ -95,13 +96,13 @@ def test_momentum_is_conserved_by_the_pair_forces(order):
         C = np.empty((n, 3, 3))
         _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
         _cpu.forces(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0,
-                    acc, pav, pas)
+                    acc, pav, pas, L=L, av_recon=recon)
     else:
         A3 = np.empty((n, 3, 9))
         _cpu.gradient2(x, v, m, rho, nl.rows, nl.j, nl.fw, 0.12, 1e-3, 0.2, 1e-3, A3, act, L)
         assert (act == 2).any()
         _cpu.forces2(x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, A3, 1.0, 0.5, 4, 1.0,
-                     acc, pav, pas)
+                     acc, pav, pas, L=L, av_recon=recon)
     total = (m[:, None] * acc).sum(axis=0)
     scale = np.abs(m[:, None] * acc).sum()
     assert np.abs(total).max() < 1e-12 * scale
@@ -145,10 +146,10 @@ def test_half_pair_forces_equal_full_rows():
     most = _cpu.forces.chunks(n, band)
     assert most >= 3
 
-    def run(kind, nchunk=0):
+    def run(kind, nchunk=0, recon=0.0):
         acc, pav, pas, B = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3, 3))
         args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0, acc,
-                pav, pas, B)
+                pav, pas, B, L, recon)
         if kind == "serial":
             _cpu.forces.serial(*args)
         elif kind == "full_parallel":
@@ -157,11 +158,12 @@ def test_half_pair_forces_equal_full_rows():
             _cpu.forces.parallel(*args, np.full((n, 5), np.nan), nchunk)
         return acc, pav, pas
 
-    ref = run("serial")
-    for got in [run("full_parallel")] + [run("half", k) for k in (2, 3, most)]:
-        for k in range(3):
-            np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-12 * np.abs(ref[k]).max())
-        assert np.abs((m[:, None] * got[0]).sum(axis=0)).max() < 1e-12 * np.abs(m[:, None] * got[0]).sum()
+    for recon in (0.0, 1.0):  # Monaghan's viscosity, and the reconstructed one (symmetric in i, j too)
+        ref = run("serial", recon=recon)
+        for got in [run("full_parallel", recon=recon)] + [run("half", k, recon) for k in (2, 3, most)]:
+            for k in range(3):
+                np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-12 * np.abs(ref[k]).max())
+            assert np.abs((m[:, None] * got[0]).sum(axis=0)).max() < 1e-12 * np.abs(m[:, None] * got[0]).sum()
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -347,3 +349,47 @@ def test_kernel_pair_fast_path_equals_kernel_functions(kind):
         w, g = f.kernel_pair(kid, r, 1.0 / h)
         assert w == pytest.approx(f.kernel_w(kid, r, h), rel=1e-12, abs=1e-14)
         assert g == pytest.approx(f.kernel_dwdr(kid, r, h) / r, rel=1e-12, abs=1e-14)
+
+
+def test_the_reconstructed_viscosity_spares_a_linear_velocity_field_and_damps_noise():
+    """solver.av_reconstruct (pair_physics.reconstructed_approach): the viscosity acts on
+    each pair's approach less the part the two particles' velocity gradients explain.
+    For v = G x the corrected gradient is exact (L_i = G) wherever the correction is not
+    regularised, so a_i = a_j = x_ij . G x_ij = v_ij . x_ij, phi = 1 and the reconstructed
+    approach is 0 exactly: particles 2.5 h inside the block, all of whose neighbours have
+    exact gradients, dissipate nothing (round-off of a 1e-2 power: < 1e-15), and the whole
+    block less than 1e-3 of Monaghan's (the remainder at the edge and corner particles whose
+    correction is regularised, s_min 0.2). Random particle noise has no linear part the two
+    gradients agree on: at least 80 % of Monaghan's dissipation is kept (phi is small for
+    most pairs). Monaghan's viscosity on the same linear field dissipates 0.22 mJ/s here."""
+    from bonesph.sph.backends import cpu_loops as _cpu
+    from bonesph.sph.neighbours import build_neighbours
+    from bonesph.verification.setups import lattice
+
+    rng = np.random.default_rng(1)
+    dx = 0.1
+    x = lattice(10, 10, 10, dx)
+    x = x + rng.uniform(-0.2, 0.2, x.shape) * dx
+    n, h = len(x), 1.2 * dx
+    nl = build_neighbours(x, h, 0)
+    m, rho = np.full(n, dx ** 3), np.ones(n)
+    sig, R = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+    G = np.array([[-1.0, 0.3, 0.0], [0.1, -0.5, 0.2], [0.0, -0.2, -2.0]])
+
+    def powers(v, recon):
+        C, L, act = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty(n)
+        _cpu.gradient(x, v, m, rho, nl.rows, nl.j, nl.fw, True, 1e-3, 0.2, C, act, L)
+        acc, pav, pas = np.empty((n, 3)), np.empty(n), np.empty(n)
+        _cpu.forces(x, v, m, rho, np.ones(n), h, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.0, 0, 1.0,
+                    acc, pav, pas, L=L, av_recon=recon)
+        return pav
+
+    linear = x @ G.T
+    monaghan, recon = powers(linear, 0.0), powers(linear, 1.0)
+    inner = np.all((x > x.min(0) + 2.5 * h) & (x < x.max(0) - 2.5 * h), axis=1)
+    assert inner.sum() >= 27 and monaghan.sum() > 0.1
+    assert np.abs(recon[inner]).max() < 1e-15
+    assert 0 <= recon.sum() < 1e-3 * monaghan.sum()
+    noise = 0.05 * rng.standard_normal((n, 3))
+    kept = powers(noise, 1.0).sum() / powers(noise, 0.0).sum()
+    assert 0.8 < kept <= 1.0 + 1e-12  # never more than Monaghan's

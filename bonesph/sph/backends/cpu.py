@@ -142,15 +142,16 @@ class CpuBackend:
         pas = self._buf("pas", (n,), dt_)
         c = m.wave_speeds(dt_)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
+        recon = 1.0 if s.av_reconstruct else 0.0  # L: this step's velocity gradients (gradients())
         if self.second_order:
             self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, pairs.rows, pairs.j, pairs.w, pairs.fw,
                            self._buf("C2", (n, 3, 9), dt_), s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
-                           self._buf("S2", (n, 3, 9), dt_))
+                           self._buf("S2", (n, 3, 9), dt_), L=self._buf("L", (n, 3, 3), dt_), av_recon=recon)
         else:
             self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, pairs.rows, pairs.j, pairs.w, pairs.fw,
                           self._buf("C", (n, 3, 3), dt_), s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp,
                           st.acc, pav, pas, self._buf("B", (n, 3, 3), dt_), self._buf("A", (n, 5), np.float64),
-                          pairs.band)
+                          pairs.band, L=self._buf("L", (n, 3, 3), dt_), av_recon=recon)
         return float(pav.sum(dtype=np.float64)), float(pas.sum(dtype=np.float64))
 
     def contact(self, st: State, dt: float, v_reg: float) -> tuple[float, int, float, float, np.ndarray]:

@@ -168,18 +168,18 @@ def gradient(x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, a
 
 
 def _forces_full(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
-                 w_dp, acc, power_av, power_as, B):
+                 w_dp, acc, power_av, power_as, B, L, av_recon):
     """Full rows: B per particle, then forces_body (compiled serial, and parallel for
     neighbour lists whose index band is too wide for the half-pair loop)."""
     for i in nb.prange(x.shape[0]):
         dev.stress_term_body(i, sig, C, rho, use_correction, B)
     for i in nb.prange(x.shape[0]):
         dev.forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
-                    power_av, power_as)
+                        power_av, power_as, L, av_recon)
 
 
 def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
-                 w_dp, acc, power_av, power_as, B, A, nchunk):
+                 w_dp, acc, power_av, power_as, B, L, av_recon, A, nchunk):
     """Each pair once (forces_half_body), on all cores, into one float64 accumulator A (n, 5).
 
     The particles are split into nchunk contiguous chunks of size >= the list's index band
@@ -199,7 +199,7 @@ def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_co
             t = 2 * k + colour
             for i in range(t * size, min(t * size + size, n)):
                 dev.forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n,
-                                 w_dp, A)
+                                     w_dp, A, L, av_recon)
     for i in nb.prange(n):
         acc[i, 0] = A[i, 0]
         acc[i, 1] = A[i, 1]
@@ -258,9 +258,11 @@ class _Forces:
     space) runs full rows in parallel.
 
     Call: forces(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction,
-    av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1),
-    with B (n, 3, 3) and A (n, 5) float64 reusable work arrays (made when None) and band
-    the list's forward_band when known (a Verlet list's candidates bound it).
+    av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1, L=None,
+    av_recon=0.0), with B (n, 3, 3) and A (n, 5) float64 reusable work arrays (made when
+    None), band the list's forward_band when known (a Verlet list's candidates bound it),
+    and L (n, 3, 3) the velocity gradients the reconstructed viscosity reads when
+    av_recon > 0 (pair_physics.reconstructed_approach; unread otherwise).
     """
 
     def __init__(self) -> None:
@@ -275,12 +277,13 @@ class _Forces:
         return min(MAX_FORCE_CHUNKS, n // max(int(band), 1))
 
     def __call__(self, x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta,
-                 as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1):
+                 as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1, L=None, av_recon=0.0):
         n = x.shape[0]
         if B is None:
             B = np.empty((n, 3, 3), dtype=sig.dtype)
+        L, av_recon = _velocity_gradients(L, av_recon, x)
         args = (x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
-                w_dp, acc, power_av, power_as, B)
+                w_dp, acc, power_av, power_as, B, L, av_recon)
         if n < SERIAL_BELOW:
             return self.serial(*args)
         nchunk = self.chunks(n, forward_band(rows, jlist) if band < 0 else band)
@@ -289,6 +292,16 @@ class _Forces:
         if A is None or A.shape[0] != n:
             A = np.empty((n, 5))
         return self.parallel(*args, A, nchunk)
+
+
+def _velocity_gradients(L, av_recon, x):
+    """(L, av_recon) for the force loops: a one-particle zero placeholder, never read,
+    when the reconstructed viscosity is off."""
+    if av_recon > 0.0:
+        if L is None or L.shape != (x.shape[0], 3, 3):
+            raise ValueError("the reconstructed viscosity needs the (n, 3, 3) velocity gradients L")
+        return L, float(av_recon)
+    return np.zeros((1, 3, 3), dtype=x.dtype), 0.0
 
 
 forces = _Forces()
@@ -332,15 +345,23 @@ def pair_vectors2(x, rows, jlist, fw, h, A3, n_rows, g):
         dev.pair_vectors2_body(i, x, rows, jlist, fw, h, A3, g, P)
 
 
-@_heavy
 def forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
-            power_av, power_as, S2=None):
+            power_av, power_as, S2=None, L=None, av_recon=0.0):
     """Accelerations with the second-order correction: S2 = sigma A3 / rho^2 per particle
     (into ``S2`` (n, 3, 9) when given), then the pair sums (forces2_body), over blocks of
-    64 particles (one scratch array each)."""
-    n = x.shape[0]
+    64 particles (one scratch array each). L, av_recon: as for :data:`forces`."""
     if S2 is None:
-        S2 = np.empty((n, 3, 9), dtype=sig.dtype)
+        S2 = np.empty((x.shape[0], 3, 9), dtype=sig.dtype)
+    L, av_recon = _velocity_gradients(L, av_recon, x)
+    _forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+             power_as, S2, L, av_recon)
+
+
+@_heavy
+def _forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
+             power_av, power_as, S2, L, av_recon):
+    """forces2's compiled loops."""
+    n = x.shape[0]
     for i in nb.prange(n):
         dev.stress_term2_body(i, sig, A3, rho, S2)
     nblock = (n + 63) // 64
@@ -348,7 +369,7 @@ def forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, 
         P = np.empty(9)
         for i in range(64 * blk, min(64 * blk + 64, n)):
             dev.forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp,
-                         acc, power_av, power_as, P)
+                             acc, power_av, power_as, P, L, av_recon)
 
 
 @_TwoWay

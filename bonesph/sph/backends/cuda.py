@@ -219,7 +219,8 @@ class CudaBackend:
             k.k_stress_term[bl, k.THREADS](self.sig, self.C, self.rho, s.kernel_correction, self.B)
             kern = k.k_forces
         kern[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R, rows, jlist, w,
-                            fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas)
+                            fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas, self.L,
+                            1.0 if s.av_reconstruct else 0.0)
         return float(k.device_sum(self.pav)), float(k.device_sum(self.pas))
 
     def contact(self, st: State, dt: float, v_reg: float) -> tuple[float, int, float, float, np.ndarray]:

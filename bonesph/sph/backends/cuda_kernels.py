@@ -81,11 +81,11 @@ def k_stress_term(sig, C, rho, use_correction, B):
 
 @cuda.jit
 def k_forces(x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
-             power_as):
+             power_as, L, av_recon):
     i = cuda.grid(1)
     if i < x.shape[0]:
         dev.forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
-                    power_av, power_as)
+                        power_av, power_as, L, av_recon)
 
 
 @cuda.jit
@@ -116,12 +116,12 @@ def k_stress_term2(sig, A3, rho, S2):
 
 @cuda.jit
 def k_forces2(x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
-              power_as):
+              power_as, L, av_recon):
     i = cuda.grid(1)
     if i < x.shape[0]:
         P = cuda.local.array(9, float64)
         dev.forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
-                     power_av, power_as, P)
+                         power_av, power_as, P, L, av_recon)
 
 
 @cuda.jit
