@@ -64,7 +64,8 @@ class SolverSettings:
             default (Monaghan's, on the whole approach). Issue 17: with Monaghan's at
             alpha 1 the viscosity took 10-37 % of the external work of the indentation runs,
             more at coarser spacing, and a uniform crushable block's flat-punch force fell
-            17-25 % with alpha 0.2 (validation/foam_tips.py).
+            16-28 % at 2-5 mm with alpha 0.2 (validation/foam_tips.py); on the twins the
+            reconstruction lowered the viscous share only from 36 to 34 % (validation/README.md).
         artificial_stress_eps: Gray-Monaghan-Swift epsilon (0.3 in their paper); 0 turns
             it off (default). It counters the tensile instability of the uncorrected
             scheme; with the corrected kernel it injected energy into the oscillating
