@@ -17,7 +17,6 @@ and the force carries a part that grows with the loading rate and the particle s
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -34,13 +33,11 @@ def shares(folder: Path, mm: int) -> tuple[list[float], dict[str, float], float]
     if not path.exists():
         raise SystemExit(f"error: {path} does not exist: give run folders (each with force_displacement.csv)")
     log = read_force_log(path)
-    forces = [p["force_n"] for p in processed_curve(log["displacement_mm"], log["force_N"])["forces_at_mm"]][:mm]
-    with path.open() as f:
-        last = list(csv.DictReader(f))[-1]
-    ext = float(last["external_mJ"])
+    ext = float(log["external_mJ"][-1]) if log["external_mJ"].size else 0.0
     if not ext > 0:
         raise SystemExit(f"error: {path} has no external work yet: the run has not loaded the bone")
-    return forces, {k: float(last[k]) / ext for k in SHARES}, float(last["displacement_mm"])
+    forces = [p["force_n"] for p in processed_curve(log["displacement_mm"], log["force_N"])["forces_at_mm"]][:mm]
+    return forces, {k: float(log[k][-1]) / ext for k in SHARES}, float(log["displacement_mm"][-1])
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -61,7 +61,7 @@ def main() -> None:
     ap.add_argument("--speed-fraction", type=float, default=0.01,
                     help="indenter speed over the tissue's P-wave speed (loading.speed_fraction)")
     ap.add_argument("--diameter", type=float, default=5.0,
-                    help="tip diameter [mm]; 15 covers the block's 10 x 10 mm face: confined compression")
+                    help="tip diameter [mm], below the block's 10 mm width (bonesph refuses a tip as wide)")
     ap.add_argument("--tips", nargs="+", default=["flat", "cone"], choices=["flat", "cone"])
     ap.add_argument("--out", type=Path, default=HERE / "foam-tips")
     a = ap.parse_args()
@@ -74,7 +74,7 @@ def main() -> None:
             "residual_stress_mpa": f_y, "fracture_strain": 0.5, "densification_exponent": 0.0,
             "plastic_poisson_ratio": a.nu_p}
     sigma_c = f_y * a.phi ** a.k  # the block's uniaxial crush stress (the ellipse is normalised on it)
-    area = min(math.pi * (a.diameter / 2) ** 2, 100.0)  # the block's face is 10 x 10 mm
+    area = math.pi * (a.diameter / 2) ** 2
     half = math.radians(27.5)
     curves = {}
     tag = (f"{a.spacing:g}mm_phi{a.phi:g}" + (f"_nup{a.nu_p:g}" if a.nu_p else "")

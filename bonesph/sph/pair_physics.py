@@ -10,15 +10,26 @@ import math
 
 from bonesph.sph.retarget import device_function
 
-__all__ = ["monaghan_viscosity", "viscosity_of_approach", "reconstructed_approach", "inv3_or_identity", "sym_eig3", "pinv3", "regularised_inverse",
-           "correction_inverse",
+__all__ = ["viscosity_of_approach", "reconstructed_approach", "inv3_or_identity", "sym_eig3", "pinv3",
+           "regularised_inverse", "correction_inverse",
            "artificial_stress_tensor", "moment_rows9"]
 
 
 @device_function
 def viscosity_of_approach(vr, r2, h, c_mean, rho_mean, alpha, beta):
-    """Monaghan's Pi_ij (monaghan_viscosity) from the pair's approach vr = v_ij . x_ij and
-    r^2: 0 for vr >= 0."""
+    """Monaghan (1992) artificial viscosity Pi_ij [mm^5/(t s^2) = MPa/(t/mm^3)^... i.e. stress/rho^2 x rho]
+    from the pair's approach vr = v_ij . x_ij and r^2 = |x_ij|^2:
+
+        mu_ij = h vr / (r_ij^2 + 0.01 h^2)     if vr < 0, else Pi = 0
+        Pi_ij = (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij
+
+    with c_ij, rho_ij the pair means. Enters the momentum equation like p/rho^2. The pair
+    loop passes v_ij . x_ij, or its reconstruction (:func:`reconstructed_approach`).
+    """
+    # a select instead of a branch: receding pairs give mu = 0, so Pi = 0 exactly, and the
+    # pair loop has no unpredictable branch (half the pairs approach); NaN stays NaN
+    # one division: Pi = mu (beta mu - alpha c) / rho = hv (beta hv - alpha c den) /
+    # (rho den^2) with hv = h v.x, den = r^2 + 0.01 h^2 (the pair loop's only divisions)
     vr = 0.0 * vr if vr >= 0.0 else vr
     den = r2 + 0.01 * h * h
     hv = h * vr
@@ -54,23 +65,6 @@ def reconstructed_approach(i, j, dx, dy, dz, vr, L):
         phi = 2.0 * prod / (ai * ai + aj * aj)
     vr2 = vr - 0.5 * phi * (ai + aj)
     return vr2 if vr2 > vr else vr
-
-
-@device_function
-def monaghan_viscosity(dx, dy, dz, vx, vy, vz, h, c_mean, rho_mean, alpha, beta):
-    """Monaghan (1992) artificial viscosity Pi_ij [mm^5/(t s^2) = MPa/(t/mm^3)^... i.e. stress/rho^2 x rho]:
-
-        mu_ij = h v_ij . x_ij / (r_ij^2 + 0.01 h^2)     if v_ij . x_ij < 0, else Pi = 0
-        Pi_ij = (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij
-
-    with c_ij, rho_ij the pair means. Enters the momentum equation like p/rho^2.
-    """
-    # a select instead of a branch: receding pairs give mu = 0, so Pi = 0 exactly, and the
-    # pair loop has no unpredictable branch (half the pairs approach); NaN stays NaN
-    # one division: Pi = mu (beta mu - alpha c) / rho = hv (beta hv - alpha c den) /
-    # (rho den^2) with hv = h v.x, den = r^2 + 0.01 h^2 (the pair loop's only divisions)
-    return viscosity_of_approach(vx * dx + vy * dy + vz * dz, dx * dx + dy * dy + dz * dz, h, c_mean, rho_mean,
-                                 alpha, beta)
 
 
 @device_function

@@ -17,8 +17,8 @@ from bonesph.sph.settings import SolverSettings
 _NON_DEFAULT = {
     "kernel": "wendland_c2", "h_factor": 1.5, "kernel_correction": False, "correction_det_min": 1e-4,
     "correction_min_singular": 0.1, "correction_order": 2, "correction_min_pivot": 1e-4, "av_alpha": 0.5,
-    "av_beta": 0.5, "av_reconstruct": True, "artificial_stress_eps": 0.3, "artificial_stress_n": 3, "xsph_eps": 0.5, "cfl": 0.2,
-    "mass_scaling": 4.0, "damping_per_s": 10.0, "dtype": "float32",
+    "av_beta": 0.5, "av_reconstruct": True, "artificial_stress_eps": 0.3, "artificial_stress_n": 3, "xsph_eps": 0.5,
+    "cfl": 0.2, "mass_scaling": 4.0, "damping_per_s": 10.0, "dtype": "float32",
 }
 _FIELDS = [f.name for f in dataclasses.fields(SolverSettings)]
 

@@ -295,13 +295,14 @@ class _Forces:
 
 
 def _velocity_gradients(L, av_recon, x):
-    """(L, av_recon) for the force loops: a one-particle zero placeholder, never read,
-    when the reconstructed viscosity is off."""
+    """(L, av_recon) for the force loops. The loops read L only when av_recon > 0; with it
+    off, a caller that has no L (tests, benchmarks) gets a one-particle placeholder, and
+    one that has (the backend, every step) passes its own through without an allocation."""
     if av_recon > 0.0:
         if L is None or L.shape != (x.shape[0], 3, 3):
             raise ValueError("the reconstructed viscosity needs the (n, 3, 3) velocity gradients L")
         return L, float(av_recon)
-    return np.zeros((1, 3, 3), dtype=x.dtype), 0.0
+    return (np.zeros((1, 3, 3), dtype=x.dtype) if L is None else L), 0.0
 
 
 forces = _Forces()
