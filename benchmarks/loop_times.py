@@ -59,8 +59,8 @@ def main() -> None:
     kern = KERNEL_IDS[s.kernel]
     rows = [
         ("fill the pairs (F, and W if needed)",
-         lambda: _cpu.fill_from_candidates(st.x, c.rows, c.j, 2 * h, h, kern, vl.kernel_values, rows_out, j, w,
-                                           fw)),
+         lambda: _cpu.fill_from_candidates(st.x, c.rows, c.j, 2 * h, h, np.empty(0), kern, vl.kernel_values, rows_out,
+                                           j, w, fw)),
         ("gradient pass (M, its inverse, L)",
          lambda: _cpu.gradient(st.x, st.v, model.mass, st.rho, nl.rows, nl.j, nl.fw, s.kernel_correction,
                                s.correction_det_min, s.correction_min_singular, C, active, L)),

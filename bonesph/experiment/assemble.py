@@ -22,7 +22,8 @@ from bonesph.experiment.bone_model import (bone_section, crush_setup, material_f
                                            scale_exponent)
 from bonesph.experiment.material_params import bone_params, resin_params
 
-__all__ = ["Experiment", "build_specimen", "build_experiment", "check_geometry", "bone_params", "resin_params"]
+__all__ = ["Experiment", "build_specimen", "build_experiment", "check_geometry", "bone_params", "resin_params",
+           "coarsen_resin"]
 
 #: The indenter must stop this many particle spacings above the fixed bottom layer.
 BOTTOM_CLEARANCE_SPACINGS = 3
@@ -60,6 +61,45 @@ def _check_materials(case: Case) -> None:
     """Material parameters fail before anything is built (negative modulus, nu, ...)."""
     bone_params(case.materials.bone)
     resin_params(case)
+
+
+def coarsen_resin(x: np.ndarray, vols: np.ndarray, mid: np.ndarray, phi: np.ndarray, bone_box, dx: float,
+                  k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The resin jacket's lattice sites merged k x k x k into particles of spacing k dx.
+
+    The groups are counted outward from each face of the bone block (and from its low
+    corner along the faces), so no coarse particle straddles the bone's surface; a group
+    cut by the jacket's outer face or a block side not a multiple of k keeps only its
+    sites (a smaller particle: the resin's volume and mass are exactly those of the fine
+    jacket). Each coarse particle sits at its sites' centroid with their summed volume
+    and the smoothing length k h (h_scale k). Returns (x, volumes, material ids, bone
+    fractions, h_scale) with the bone particles unchanged and first.
+    """
+    from bonesph.specimen.model import RESIN
+
+    lo = np.asarray(bone_box[0], float)
+    hi = np.asarray(bone_box[1], float)
+    resin = mid == RESIN
+    xr = x[resin]
+    keys = np.empty((xr.shape[0], 3), np.int64)
+    for a in range(3):
+        g = int(round((hi[a] - lo[a]) / dx))
+        i = np.floor((xr[:, a] - lo[a]) / dx).astype(np.int64)  # the fine site index (a centre: no tie)
+        below, above = i < 0, i >= g
+        sub = np.where(below, np.floor_divide(i, k), np.where(above, np.floor_divide(i - g, k), i // k))
+        zone = np.where(below, 0, np.where(above, 2, 1))
+        keys[:, a] = zone * (1 << 20) + sub + (1 << 19)
+    _, group, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    group = group.ravel()
+    ng = counts.size
+    vr = vols[resin]
+    vg = np.bincount(group, weights=vr, minlength=ng)
+    xg = np.stack([np.bincount(group, weights=vr * xr[:, a], minlength=ng) for a in range(3)], axis=1) / vg[:, None]
+    keep = ~resin
+    x_out = np.concatenate([x[keep], xg])
+    return (x_out, np.concatenate([vols[keep], vg]), np.concatenate([mid[keep], np.full(ng, RESIN, mid.dtype)]),
+            np.concatenate([phi[keep], np.ones(ng)]),
+            np.concatenate([np.ones(int(keep.sum())), np.full(ng, float(k))]))
 
 
 def check_geometry(case: Case, box_lo, box_hi, spacing_mm: float) -> tuple[float, float, float]:
@@ -236,6 +276,10 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if jacket != "particles":  # the reductions model the jacket without resin particles
         keep = mid == BONE
         x, vols, mid, phi = x[keep], vols[keep], mid[keep], phi[keep]
+    hsc = None
+    k_resin = int(case.specimen.resin_coarsening)
+    if jacket == "particles" and k_resin > 1 and np.any(mid == RESIN):
+        x, vols, mid, phi, hsc = coarsen_resin(x, vols, mid, phi, specimen.bone_box_mm, dx, k_resin)
     bone = np.flatnonzero(mid == BONE)
     resin = np.flatnonzero(mid == RESIN)
     if bone.size == 0:
@@ -273,7 +317,9 @@ def build_experiment(case: Case, specimen) -> Experiment:
         indenter = Indenter.cone(diameter_mm=ind.diameter_mm, vertex_angle_deg=ind.vertex_angle_deg,
                                  centre_xy=(cx, cy), tip_z=-gap, axis=axis)
     zmax = float(x[:, 2].max())
-    bottom = np.flatnonzero(x[:, 2] > zmax - 0.5 * dx)
+    # the bottom layer: within half its own spacing of the base (a coarse particle's centre
+    # sits k dx / 2 above it)
+    bottom = np.flatnonzero(x[:, 2] > zmax - 0.5 * dx * (1.0 if hsc is None else hsc))
     k_contact = case.solver.contact_stiffness_factor * bpar.youngs_modulus_mpa * dx
     axes = np.zeros((x.shape[0], 3), bool)  # velocity components held at zero
     if lo.support == "roller":
@@ -325,10 +371,10 @@ def build_experiment(case: Case, specimen) -> Experiment:
     if resin.size:
         mats.append(("resin", rmod, rpar, resin))
     model = build_model(x, spacing_mm=dx, materials=mats, settings=settings, loading=loading, volumes=vols,
-                        stress_scale=scale, strain_scale=strain, bone_fraction=fraction)
+                        stress_scale=scale, strain_scale=strain, bone_fraction=fraction, h_scale=hsc)
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
-        "resin_particles": int(resin.size), "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
+        "resin_particles": int(resin.size), "resin_coarsening": k_resin if hsc is not None else 1, "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
         "travel_mm": travel, "max_travel_mm": max_travel, "depth_from": lo.depth_from, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
         "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
         "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),

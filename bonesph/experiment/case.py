@@ -41,7 +41,7 @@ __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "
 #: What a run reads of a specimen section besides the specimen itself when the specimen
 #: is a file (the pooling is in the file): the jacket and the fill rule.
 RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "wall_friction", "resin_bottom", "fill_rule", "partial_exponent",
-                     "partial_strength_ratio")
+                     "partial_strength_ratio", "resin_coarsening")
 #: The fill fraction of each fill rule when the case gives none (specimen.fill_fraction).
 DEFAULT_FILL_FRACTION = {"study": 0.5, "partial": 0.2}
 #: the study's specimen table (packaged: bonesph/data/kulper2017_specimens.csv, the
@@ -148,6 +148,10 @@ class SpecimenSection(_Section):
                                  "face layer is glued to (bonded: held still), or none (free sides)")
     wall_friction: float = Field(0.0, description="jacket = 'wall': Coulomb friction coefficient between the "
                                                    "bone's face layer and the wall (0: frictionless)")
+    resin_coarsening: int = Field(
+        1, description="jacket = 'particles': the resin as particles of k times the bone's spacing (k x k x k fine "
+                       "jacket sites merged: the same resin volume and mass, smoothing length k h; a multi-"
+                       "resolution model, bonesph.sph.model.Model.h_particle). 1: the study's, one spacing")
 
     @property
     def fill(self) -> float:
@@ -188,6 +192,12 @@ class SpecimenSection(_Section):
             raise ValueError(f"resin_mm = {self.resin_mm} must be >= 0")
         if not (math.isfinite(self.wall_friction) and self.wall_friction >= 0):
             raise ValueError(f"wall_friction = {self.wall_friction} must be a friction coefficient >= 0")
+        if not 1 <= self.resin_coarsening <= 4:
+            raise ValueError(f"resin_coarsening = {self.resin_coarsening} must be 1 (the study's resin particles) "
+                             "to 4 (particles of 4 x the spacing)")
+        if self.resin_coarsening > 1 and self.jacket != "particles":
+            raise ValueError(f"resin_coarsening coarsens the resin particles (jacket = 'particles'), not jacket = "
+                             f"'{self.jacket}': set jacket = 'particles' or leave resin_coarsening out")
         if self.wall_friction > 0 and self.jacket != "wall":
             raise ValueError(f"wall_friction acts on the rigid wall (jacket = 'wall'), not on jacket = "
                              f"'{self.jacket}': set jacket = 'wall' or leave wall_friction out")

@@ -297,7 +297,7 @@ def write_lammps(case, exp, folder: Path) -> dict:
     x0 = m.x0[keep]
     mass = m.mass[keep]
     vol = np.asarray(m.volume0, float)[keep]
-    diam = 2.0 * m.h * np.ones(n)  # SMD's "kernel diameter": twice bonesph's smoothing length h
+    diam = 2.0 * m.smoothing_lengths(np.float64)[keep]  # SMD's "kernel diameter": twice bonesph's h
     rc = float(lo.contact_radius_mm) * np.ones(n)
     lo_box = np.asarray(m.domain_lo, float)
     hi_box = np.asarray(m.domain_hi, float)

@@ -195,6 +195,13 @@ class Model:
     speed a particle can reach as it stiffens (a crushable particle densified to full
     bone), so that the stable step is that of the stiffest state; c_max is the larger of
     it and c_sound's maximum.
+
+    ``h_particle`` (n,) [mm]: each particle's smoothing length in a multi-resolution model
+    (coarser particles where little happens, e.g. the resin jacket); None: every particle
+    has ``h``. ``h`` is then the smallest, which sets the stable step (dt = cfl h / c_max,
+    conservative for the larger particles) and the Verlet skin; a pair's kernel, support
+    and viscosity use h_ij = (h_i + h_j) / 2, symmetric, so the pair forces stay equal and
+    opposite (momentum conserved).
     """
 
     x0: np.ndarray
@@ -216,6 +223,7 @@ class Model:
     strain_scale: np.ndarray | None = None
     bone_fraction: np.ndarray | None = None
     c_ceiling: float = 0.0
+    h_particle: np.ndarray | None = None
     constraints: Constraints = field(init=False, repr=False)
     c_max: float = field(init=False, repr=False)
     m_min: float = field(init=False, repr=False)
@@ -224,6 +232,8 @@ class Model:
     motion: tuple = field(init=False, repr=False)
     indenter_axis: np.ndarray = field(init=False, repr=False)
     indenter_rim_mm: float = field(init=False, repr=False)
+    hs64: np.ndarray = field(init=False, repr=False)
+    hs32: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.stress_scale is None:
@@ -241,7 +251,10 @@ class Model:
             "indenter_axis": (np.asarray(self.loading.indenter.axis, dtype=np.float64)
                               if self.loading.indenter is not None else np.array([0.0, 0.0, 1.0])),
             "indenter_rim_mm": float(getattr(self.loading.indenter, "radius_mm", 0.0) or 0.0),
+            "hs64": (np.full(self.n, self.h) if self.h_particle is None
+                     else np.ascontiguousarray(self.h_particle, dtype=np.float64)),
         }
+        derived["hs32"] = derived["hs64"].astype(np.float32)
         for k, v in derived.items():
             object.__setattr__(self, k, v)  # the frozen dataclass's own initialisation
 
@@ -249,6 +262,16 @@ class Model:
     def n(self) -> int:
         """Number of particles."""
         return int(self.x0.shape[0])
+
+    @property
+    def multi_resolution(self) -> bool:
+        """Whether the particles have different smoothing lengths (h_particle given)."""
+        return self.h_particle is not None
+
+    def smoothing_lengths(self, dtype) -> np.ndarray:
+        """Each particle's smoothing length h_i [mm] (n,) in the state's dtype (all h for
+        one resolution; the pair loops use h_ij = (h_i + h_j) / 2)."""
+        return self.hs32 if np.dtype(dtype) == np.float32 else self.hs64
 
     def wave_speeds(self, dtype) -> np.ndarray:
         """The wave speeds [mm/s] in the state's dtype (float64 or float32)."""
@@ -324,7 +347,7 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
                 settings: SolverSettings = SolverSettings(), loading: Loading = Loading(),
                 volumes: np.ndarray | None = None, domain_margin_mm: float | None = None,
                 stress_scale: np.ndarray | None = None, strain_scale: np.ndarray | None = None,
-                bone_fraction: np.ndarray | None = None) -> Model:
+                bone_fraction: np.ndarray | None = None, h_scale: np.ndarray | None = None) -> Model:
     """Assemble a :class:`Model` from particle positions and material assignments.
 
     Args:
@@ -343,6 +366,9 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
             exponent apart from the modulus's; see :class:`Model`); default 1.
         bone_fraction: each particle's bone fraction phi_i in (0, 1] (materials that
             crush read it; see :class:`Model`); default None (all full).
+        h_scale: each particle's smoothing length over h = h_factor dx, >= 1 (a coarse
+            particle of spacing k dx has k); default None (one resolution). Pass the
+            coarse particles' volumes too.
 
     Particles are stored in the model in cell order (cells of the kernel support, raster
     z-y-x), so that neighbours sit close in memory; ``original_index[k]`` is the index in
@@ -424,12 +450,25 @@ def build_model(positions: np.ndarray, *, spacing_mm: float, materials: list[tup
             grow = getattr(b.module, "max_stiffening", None)
             if grow is not None and b.idx.size:
                 c_top = max(c_top, float(np.max(c[b.idx] * np.sqrt(grow(b.params, phi[b.idx])))))
+    h_particle = None
+    if h_scale is not None:
+        hsc = np.asarray(h_scale, dtype=np.float64)
+        if hsc.shape != (n,) or not np.all(np.isfinite(hsc) & (hsc >= 1.0)):
+            raise InputError("the smoothing-length scale must be one value >= 1 per particle",
+                             "give 1 for particles at the model's spacing and k for those of spacing k dx")
+        if np.any(hsc > 1.0):
+            if settings.artificial_stress_eps > 0 or settings.xsph_eps > 0:
+                raise InputError("the artificial stress and XSPH are not available with particles of different "
+                                 "sizes (their normalisation assumes one spacing)",
+                                 "set [solver] artificial_stress_eps = 0 and xsph_eps = 0, or use one particle size")
+            h_particle = np.ascontiguousarray(h * hsc[perm])
     w_dp = float(kernel_reference(settings.kernel, np.array([spacing_mm]), h)[0][0])
     margin = 20 * spacing_mm if domain_margin_mm is None else domain_margin_mm
     return Model(x0=x0, volume0=vol, rho0=rho0, mass=rho0 * vol, spacing_mm=float(spacing_mm), h=float(h),
                  materials=tuple(blocks), n_state=n_state, c_sound=c, settings=settings, loading=loading,
                  domain_lo=x0.min(axis=0) - margin, domain_hi=x0.max(axis=0) + margin, w_dp=w_dp,
-                 original_index=perm, stress_scale=scale, strain_scale=strain, bone_fraction=phi, c_ceiling=c_top)
+                 original_index=perm, stress_scale=scale, strain_scale=strain, bone_fraction=phi, c_ceiling=c_top,
+                 h_particle=h_particle)
 
 
 def _renumber_loading(lo: Loading, rank: np.ndarray) -> Loading:

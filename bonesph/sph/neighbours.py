@@ -85,7 +85,8 @@ class NeighbourList:
 
 
 def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_particle: int = 200,
-                     radius: float | None = None, values: bool = True) -> NeighbourList:
+                     radius: float | None = None, values: bool = True, hs: np.ndarray | None = None,
+                     pad: float = 0.0) -> NeighbourList:
     """Pairs within 2h of each particle, with W and the gradient factor, by a cell list.
 
     Args:
@@ -96,6 +97,11 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
             have collapsed onto one another), not a silent truncation.
         values: compute W and F; without them ``w`` and ``fw`` are empty (Verlet
             candidates need only the indices).
+        hs: each particle's smoothing length (n,) [mm] for a multi-resolution model:
+            the pairs are then those with r_ij < h_i + h_j + pad (the pair's support
+            2 h_ij, h_ij = (h_i + h_j) / 2), with W and F at h_ij; ``h`` and ``radius``
+            are not read. None: one smoothing length.
+        pad: added to each pair's support when ``hs`` is given (a Verlet skin) [mm].
 
     Raises:
         RuntimeError: neighbour overflow.
@@ -104,27 +110,50 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     """
     from bonesph.sph.backends import cpu_loops as _cpu
 
+    if hs is not None:
+        return _build_neighbours_var(x, np.ascontiguousarray(hs, dtype=np.float64), float(pad), kernel,
+                                     max_per_particle, values)
     radius = 2.0 * h if radius is None else radius
     x = np.ascontiguousarray(x)
-    lo = x.min(axis=0) - 1e-9
-    hi = x.max(axis=0)
-    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # min / max carry NaN and inf
+    _check_finite(x)
+    lo, cell_size, ncell = _grid(x, radius)
+    order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
+    counts = np.empty(x.shape[0], dtype=np.int64)
+    _cpu.count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
+    rows, j, w, fw = _allocate(x, counts, max_per_particle, values)
+    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, bool(values), rows, j, w, fw)
+    return NeighbourList(rows=rows, j=j, w=w, fw=fw)
+
+
+def _check_finite(x: np.ndarray) -> None:
+    """A non-finite position is a run gone unstable: NaN would size the cell grid from
+    garbage and fail as an allocation of terabytes."""
+    if not np.isfinite(x).all():
         from bonesph.errors import SolverError
 
         bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
         raise SolverError(f"particle {bad[0]} has a non-finite position ({x[bad[0]].tolist()} mm; "
                           f"{bad.size} particle(s) in all): the run became unstable before the neighbour "
                           "search; lower the CFL number, or the correction's order")
-    ncell = np.maximum(((hi - lo) / radius).astype(np.int64) + 1, 1)
+
+
+def _grid(x: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, cell_size, ncell) of a cell grid over x with cells of at least ``edge``."""
+    lo = x.min(axis=0) - 1e-9
+    hi = x.max(axis=0)
+    ncell = np.maximum(((hi - lo) / edge).astype(np.int64) + 1, 1)
     if int(np.prod(ncell)) > 8 * x.shape[0] + 1000:
         # Sparse clouds: cap the grid; cells larger than the radius stay correct.
         scale = (np.prod(ncell) / (8 * x.shape[0] + 1000)) ** (1 / 3)
         ncell = np.maximum((ncell / scale).astype(np.int64), 1)
-    cell_size = (hi - lo) / ncell + 1e-12
-    cell_size = np.maximum(cell_size, radius)
-    order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
-    counts = np.empty(x.shape[0], dtype=np.int64)
-    _cpu.count_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, counts)
+    cell_size = np.maximum((hi - lo) / ncell + 1e-12, edge)
+    return lo, cell_size, ncell
+
+
+def _allocate(x: np.ndarray, counts: np.ndarray, max_per_particle: int, values: bool):
+    """(rows, j, w, fw) of a compact list with counts[i] pairs in row i; a row over
+    max_per_particle is an error (the particles have collapsed onto one another), not a
+    silent truncation."""
     worst = int(counts.max()) if counts.size else 0
     if worst > max_per_particle:
         i = int(counts.argmax())
@@ -132,10 +161,31 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
                            f"(limit {max_per_particle}); particles have collapsed or h is too large")
     rows = compact_rows(counts)
     npairs = int(rows[-1, 1]) if rows.shape[0] else 0
-    j = np.empty(npairs, dtype=np.int32)
-    w = np.empty(npairs if values else 0, dtype=x.dtype)
-    fw = np.empty(npairs if values else 0, dtype=x.dtype)
-    _cpu.fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kernel, bool(values), rows, j, w, fw)
+    return (rows, np.empty(npairs, dtype=np.int32), np.empty(npairs if values else 0, dtype=x.dtype),
+            np.empty(npairs if values else 0, dtype=x.dtype))
+
+
+def _build_neighbours_var(x: np.ndarray, hs: np.ndarray, pad: float, kernel: int, max_per_particle: int,
+                          values: bool) -> NeighbourList:
+    """build_neighbours for particles of different smoothing lengths: a cell list whose
+    edge is the smallest pair's reach 2 h_min + pad, each particle scanning the cells
+    within its own reach h_i + h_max + pad (scan_neighbours_var skips the cells beyond
+    h_i + the cell's largest h + pad)."""
+    from bonesph.sph.backends import cpu_loops as _cpu
+
+    x = np.ascontiguousarray(x)
+    _check_finite(x)
+    if hs.shape != (x.shape[0],) or not np.all(hs > 0):
+        raise ValueError("hs must hold one positive smoothing length per particle")
+    lo, cell_size, ncell = _grid(x, 2.0 * float(hs.min()) + pad)
+    reach = int(np.ceil((float(hs.max()) * 2.0 + pad) / float(cell_size.min())))
+    order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
+    hmax = _cpu.cell_max_h(x, lo, cell_size, ncell, hs)
+    counts = np.empty(x.shape[0], dtype=np.int64)
+    _cpu.count_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, hmax, counts)
+    rows, j, w, fw = _allocate(x, counts, max_per_particle, values)
+    _cpu.fill_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, hmax, kernel, bool(values),
+                             rows, j, w, fw)
     return NeighbourList(rows=rows, j=j, w=w, fw=fw)
 
 
@@ -164,10 +214,17 @@ class VerletLists:
         skin: skin as a fraction of the support 2h.
         kernel_values: fill W_ij as well (the artificial stress and XSPH need it). Without
             it the lists' ``w`` is empty: 8 bytes a pair less to write every step.
+        hs: each particle's smoothing length (n,) for a multi-resolution model (pairs
+            within h_i + h_j, kernels at h_ij; ``h`` is then the smallest, which sets the
+            skin); None: one smoothing length.
     """
 
-    def __init__(self, h: float, kernel: int = 0, skin: float = 0.15, kernel_values: bool = True) -> None:
+    def __init__(self, h: float, kernel: int = 0, skin: float = 0.15, kernel_values: bool = True,
+                 hs: np.ndarray | None = None) -> None:
         self.h = h
+        self.hs = None if hs is None else np.ascontiguousarray(hs)
+        self._hs_empty = None
+        self.model_id = None  # the model the lists were made for (the stepper's workspace sets it)
         self.kernel = kernel
         self.kernel_values = bool(kernel_values)
         self.skin_mm = skin * 2.0 * h
@@ -185,7 +242,9 @@ class VerletLists:
         if self.x_ref is None or self.x_ref.shape != x.shape or \
                 _cpu.max_sq_displacement(x, self.x_ref) > (0.5 * self.skin_mm) ** 2:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
-                                               max_per_particle=400, values=False)
+                                               max_per_particle=400, values=False,
+                                               hs=None if self.hs is None else self.hs.astype(np.float64),
+                                               pad=self.skin_mm)
             _cpu.sort_rows(self.candidates.rows, self.candidates.j)
             self.x_ref = x.astype(np.float64)
             self.band = int(_cpu.forward_band(self.candidates.rows, self.candidates.j))
@@ -200,6 +259,13 @@ class VerletLists:
             self._buf = (np.empty((n, 2), dtype=np.int64), np.empty(cap, dtype=np.int32),
                          np.empty(cap if self.kernel_values else 0, dtype=x.dtype), np.empty(cap, dtype=x.dtype))
         rows, j, w, fw = self._buf
-        _cpu.fill_from_candidates(x, c.rows, c.j, 2.0 * self.h, self.h, self.kernel, self.kernel_values, rows, j, w,
-                                  fw)
+        hs = self.hs
+        if hs is None:  # one h: an empty array selects the fill's uniform path
+            if self._hs_empty is None or self._hs_empty.dtype != x.dtype:
+                self._hs_empty = np.empty(0, dtype=x.dtype)
+            hs = self._hs_empty
+        elif hs.dtype != x.dtype:
+            hs = self.hs = hs.astype(x.dtype)
+        _cpu.fill_from_candidates(x, c.rows, c.j, 2.0 * self.h, self.h, hs, self.kernel, self.kernel_values, rows, j,
+                                  w, fw)
         return NeighbourList(rows=rows, j=j[:ncand], w=w[:ncand], fw=fw[:ncand], band=self.band)

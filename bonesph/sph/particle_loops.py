@@ -40,7 +40,8 @@ from bonesph.sph.pair_physics import (
 )
 from bonesph.sph.retarget import device_function
 
-__all__ = ["cell_coords", "scan_neighbours", "count_body", "fill_body", "kernel_row", "fill_candidates_body", "pair_gradient",
+__all__ = ["cell_coords", "scan_neighbours", "count_body", "fill_body", "scan_neighbours_var", "count_var_body",
+           "fill_var_body", "kernel_row", "kernel_row_var", "fill_candidates_body", "pair_gradient",
            "store3x3", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "artificial_stress_body",
            "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "finish_body", "catch_body", "contact_body",
@@ -97,6 +98,76 @@ def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
 
 
 @device_function
+def scan_neighbours_var(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, start, jlist):
+    """scan_neighbours for particles of different smoothing lengths (multi-resolution
+    models): the particles j with |x_i - x_j| < h_i + h_j + pad (the pair's support
+    2 h_ij, h_ij = (h_i + h_j) / 2, plus pad), self excluded; returns how many, and
+    writes them from slot ``start`` when ``jlist`` is not empty. The cells are those
+    within ``reach`` cells of i's own (the cell edge is the smallest particles' support,
+    so a large particle's neighbours lie further out); a cell is skipped when its box
+    lies beyond h_i + cell_hmax[c] + pad of x_i, cell_hmax[c] its largest h, so a small
+    particle away from the large ones reads about the 27 cells of the uniform search."""
+    cx, cy, cz = cell_coords(x, lo, cell_size, ncell, i)
+    write = jlist.shape[0] > 0
+    hi = hs[i]
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    c = 0
+    for z in range(max(cz - reach, 0), min(cz + reach + 1, ncell[2])):
+        gz = max(lo[2] + z * cell_size[2] - xi2, xi2 - lo[2] - (z + 1) * cell_size[2], 0.0)
+        for y in range(max(cy - reach, 0), min(cy + reach + 1, ncell[1])):
+            gy = max(lo[1] + y * cell_size[1] - xi1, xi1 - lo[1] - (y + 1) * cell_size[1], 0.0)
+            row = (z * ncell[1] + y) * ncell[0]
+            for xc in range(max(cx - reach, 0), min(cx + reach + 1, ncell[0])):
+                cell = row + xc
+                gx = max(lo[0] + xc * cell_size[0] - xi0, xi0 - lo[0] - (xc + 1) * cell_size[0], 0.0)
+                bound = hi + cell_hmax[cell] + pad
+                if gx * gx + gy * gy + gz * gz >= bound * bound:
+                    continue
+                for p in range(cell_start[cell], cell_start[cell + 1]):
+                    j = order[p]
+                    if j == i:
+                        continue
+                    d0 = xi0 - x[j, 0]
+                    d1 = xi1 - x[j, 1]
+                    d2 = xi2 - x[j, 2]
+                    r = hi + hs[j] + pad
+                    if d0 * d0 + d1 * d1 + d2 * d2 < r * r:
+                        if write:
+                            jlist[start + c] = j
+                        c += 1
+    return c
+
+
+@device_function
+def count_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax):
+    """Number of particles within h_i + h_j + pad of particle i (scan_neighbours_var)."""
+    return scan_neighbours_var(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, 0,
+                               order[:0])
+
+
+@device_function
+def fill_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, kernel, with_values,
+                  rows, jlist, w, fw):
+    """fill_body for particles of different smoothing lengths: the neighbours of i within
+    h_i + h_j + pad, and with ``with_values`` W(r_ij, h_ij) and its gradient factor at
+    the pair's mean smoothing length h_ij = (h_i + h_j) / 2 (symmetric in i, j, so the
+    pair forces stay equal and opposite)."""
+    a = rows[i, 0]
+    m = scan_neighbours_var(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, a, jlist)
+    if with_values:
+        for p in range(a, a + m):
+            j = jlist[p]
+            d0 = x[i, 0] - x[j, 0]
+            d1 = x[i, 1] - x[j, 1]
+            d2 = x[i, 2] - x[j, 2]
+            wv, f = kernel_pair(kernel, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 2.0 / (hs[i] + hs[j]))
+            w[p] = wv
+            fw[p] = f
+
+
+@device_function
 def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_values, rows, jlist, w, fw):
     """Neighbours of i, and when ``with_values`` their W and gradient factor F_ij =
     (dW/dr)/r (grad_i W_ij = F_ij (x_i - x_j)), into its row from rows[i, 0] (counted by
@@ -128,7 +199,18 @@ def kernel_row(kernel, r2s, m, inv_h, with_w, fs, ws):
 
 
 @device_function
-def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws):
+def kernel_row_var(kernel, r2s, m, inv_hs, with_w, fs, ws):
+    """kernel_row with a smoothing length per entry: fs[k] = F(r_k, 1 / inv_hs[k]) (and
+    ws[k] the kernel), the same branch-free loop over contiguous scratch."""
+    for k in range(m):
+        wv, f = kernel_pair(kernel, math.sqrt(r2s[k]), inv_hs[k])
+        fs[k] = f
+        if with_w:
+            ws[k] = wv
+
+
+@device_function
+def fill_candidates_body(i, x, crows, cj, r2max, h, hs, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws, ihs, cuts):
     """The candidates of i (a Verlet list: row crows[i] of cj) within the support, with
     the gradient factor F_ij and, when ``with_w``, W_ij, into the same slots of the pair
     arrays: the row starts where its candidates start, and rows[i] = (start, end) is set
@@ -155,14 +237,24 @@ def fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist,
         d1 = xi1 - x[j, 1]
         d2 = xi2 - x[j, 2]
         r2s[k] = d0 * d0 + d1 * d1 + d2 * d2
-    kernel_row(kernel, r2s, m, 1.0 / h, with_w, fs, ws)
+    if hs.shape[0] == 0:  # one smoothing length (every model but a multi-resolution one)
+        kernel_row(kernel, r2s, m, 1.0 / h, with_w, fs, ws)
+        for k in range(m):
+            cuts[k] = r2max
+    else:  # the pair's support 2 h_ij = h_i + h_j and kernel at h_ij (fill_var_body)
+        hi = hs[i]
+        for k in range(m):
+            s = hi + hs[cj[a + k]]
+            ihs[k] = 2.0 / s
+            cuts[k] = s * s
+        kernel_row_var(kernel, r2s, m, ihs, with_w, fs, ws)
     p_out = a
     for k in range(m):
         jlist[p_out] = cj[a + k]
         fw[p_out] = fs[k]
         if with_w:  # the same for every pair of a run: predicted
             w[p_out] = ws[k]
-        p_out += 1 if r2s[k] < r2max else 0
+        p_out += 1 if r2s[k] < cuts[k] else 0
     rows[i, 0] = a
     rows[i, 1] = p_out
 
@@ -348,13 +440,15 @@ def own_stress_term(i, B):
 
 
 @device_function
-def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha, av_beta, as_n, w_dp, L,
+def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, hs, R, w, av_alpha, av_beta, as_n, w_dp, L,
                        av_recon):
     """The stabilisation terms of pair (i, j) in the momentum sum of i, with (g0, g1, g2)
     = grad_i W_ij: (s0, s1, s2) to add to the bracket [...] . grad_i W_ij (-Pi_ij grad W
     + f^n (R_i + R_j) grad W), and the pair's viscous and artificial-stress powers, half
     of each to i [mJ/s]. With av_recon > 0 the viscosity acts on the approach less its
-    linear part (pair_physics.reconstructed_approach, L the velocity gradients)."""
+    linear part (pair_physics.reconstructed_approach, L the velocity gradients). hs: the
+    particles' smoothing lengths; the viscosity reads the pair's mean h_ij (for one h,
+    0.5 (h + h) is h exactly)."""
     s0 = 0.0 * x[i, 0]
     s1 = 0.0 * x[i, 0]
     s2 = 0.0 * x[i, 0]
@@ -370,7 +464,8 @@ def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_a
         vr = vx * dx + vy * dy + vz * dz
         if av_recon > 0.0 and vr < 0.0:
             vr = reconstructed_approach(i, j, dx, dy, dz, vr, L)
-        pi_ij = viscosity_of_approach(vr, dx * dx + dy * dy + dz * dz, h, 0.5 * (c_sound[i] + c_sound[j]),
+        pi_ij = viscosity_of_approach(vr, dx * dx + dy * dy + dz * dz, 0.5 * (hs[i] + hs[j]),
+                                      0.5 * (c_sound[i] + c_sound[j]),
                                       0.5 * (rho[i] + rho[j]), av_alpha, av_beta)
         s0 -= pi_ij * g0
         s1 -= pi_ij * g1
@@ -396,7 +491,7 @@ def pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_a
 
 
 @device_function
-def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta, as_n, w_dp, L, av_recon):
+def pair_force(i, j, p, bi, x, v, m, rho, c_sound, hs, B, R, w, fw, av_alpha, av_beta, as_n, w_dp, L, av_recon):
     """The momentum term of pair (i, j): t = [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] .
     grad_i W_ij with B = sigma C / rho^2 (stress_term_body), so that i gets m_j t and j
     gets -m_i t (every factor in the bracket is symmetric in i, j and grad_j W_ji =
@@ -409,7 +504,7 @@ def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_
     dav = 0.0 * t0
     das = 0.0 * t0
     if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
-        s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w, av_alpha,
+        s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, hs, R, w, av_alpha,
                                                   av_beta, as_n, w_dp, L, av_recon)
         t0 += s0
         t1 += s1
@@ -418,7 +513,7 @@ def pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_
 
 
 @device_function
-def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces_body(i, x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                 power_av, power_as, L, av_recon):
     """Acceleration of particle i [mm/s^2] over its full neighbour row:
     a_i = sum_j m_j [B_i + B_j - Pi_ij I + f_ij^n (R_i + R_j)] . grad_i W_ij (pair_force);
@@ -432,7 +527,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha,
     bi = own_stress_term(i, B)
     for p in range(rows[i, 0], rows[i, 1]):
         j = jlist[p]
-        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, hs, B, R, w, fw, av_alpha, av_beta,
                                           as_n, w_dp, L, av_recon)
         a0 += m[j] * t0
         a1 += m[j] * t1
@@ -447,7 +542,7 @@ def forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha,
 
 
 @device_function
-def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P, L,
+def forces_half_body(i, x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, P, L,
                      av_recon):
     """The pairs (i, j > i) of i's row, each evaluated once (pair_force) and applied to both
     particles (Newton's third law): m_j t added to P[i, 0:3], -m_i t to P[j, 0:3], and the
@@ -466,7 +561,7 @@ def forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_a
         j = jlist[p]
         if j < i:
             continue
-        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, h, B, R, w, fw, av_alpha, av_beta,
+        t0, t1, t2, dav, das = pair_force(i, j, p, bi, x, v, m, rho, c_sound, hs, B, R, w, fw, av_alpha, av_beta,
                                           as_n, w_dp, L, av_recon)
         mj = m[j]
         a0 += mj * t0

@@ -139,13 +139,15 @@ def stress_term2_body(i, sig, A3, rho, S2):
 
 
 @device_function
-def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+def forces2_body(i, x, v, m, rho, c_sound, h, hs, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                  power_av, power_as, P, L, av_recon):
     """Acceleration of particle i with the second-order correction [mm/s^2]:
     a_i = sum_j m_j [sig_i g_ij / rho_i^2 - sig_j g_ji / rho_j^2 + stabilisation], the
     transpose of gradient2_body's gradient (so the internal power is -sum V sig : L, as
     in first order), with g_ij = psi A3_i P(d), g_ji = psi A3_j P(-d): the linear part of
-    P is odd in d, the quadratic part even. With A3 = [C, 0] this is forces_body."""
+    P is odd in d, the quadratic part even. With A3 = [C, 0] this is forces_body. h scales
+    the basis (one constant for every row, as in gradient2_body); hs, the particles'
+    smoothing lengths, is what the stabilisation reads (pair_stabilisation)."""
     a0 = 0.0 * x[i, 0]
     a1 = 0.0 * x[i, 0]
     a2 = 0.0 * x[i, 0]
@@ -171,7 +173,7 @@ def forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alph
         t2 *= psi
         if av_alpha > 0.0 or av_beta > 0.0 or as_n > 0:
             g0, g1, g2 = pair_gradient(i, j, p, x, fw)
-            s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, h, R, w,
+            s0, s1, s2, dav, das = pair_stabilisation(i, j, p, g0, g1, g2, x, v, m, rho, c_sound, hs, R, w,
                                                       av_alpha, av_beta, as_n, w_dp, L, av_recon)
             t0 += s0
             t1 += s1

@@ -89,10 +89,12 @@ class Workspace:
         from bonesph.sph.neighbours import VerletLists
 
         s = model.settings
-        if self.verlet is None or self.verlet.h != model.h:
+        if self.verlet is None or self.verlet.h != model.h or self.verlet.model_id != id(model):
             # W_ij only where a term reads it (artificial stress, XSPH)
             self.verlet = VerletLists(model.h, KERNEL_IDS[s.kernel],
-                                      kernel_values=s.xsph_eps > 0 or s.artificial_stress_eps > 0)
+                                      kernel_values=s.xsph_eps > 0 or s.artificial_stress_eps > 0,
+                                      hs=model.hs64 if model.multi_resolution else None)
+            self.verlet.model_id = id(model)
         self.pairs = self.verlet.update(x)
         return self.pairs
 

@@ -146,9 +146,13 @@ def test_half_pair_forces_equal_full_rows():
     most = _cpu.forces.chunks(n, band)
     assert most >= 3
 
+    # per-particle smoothing lengths (the viscosity reads h_ij = (h_i + h_j) / 2, symmetric,
+    # so the half-pair loop's reuse of each pair for both particles still holds)
+    hs = 0.12 * (1.0 + 0.2 * rng.random(n))
+
     def run(kind, nchunk=0, recon=0.0):
         acc, pav, pas, B = np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3, 3))
-        args = (x, v, m, rho, np.ones(n), 0.12, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0, acc,
+        args = (x, v, m, rho, np.ones(n), hs, sig, R, nl.rows, nl.j, nl.w, nl.fw, C, True, 1.0, 0.5, 4, 1.0, acc,
                 pav, pas, B, L, recon)
         if kind == "serial":
             _cpu.forces.serial(*args)

@@ -146,9 +146,11 @@ class CpuBackend:
         if self.second_order:
             self.k.forces2(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, pairs.rows, pairs.j, pairs.w, pairs.fw,
                            self._buf("C2", (n, 3, 9), dt_), s.av_alpha, s.av_beta, as_n, m.w_dp, st.acc, pav, pas,
-                           self._buf("S2", (n, 3, 9), dt_), L=self._buf("L", (n, 3, 3), dt_), av_recon=recon)
+                           self._buf("S2", (n, 3, 9), dt_), L=self._buf("L", (n, 3, 3), dt_), av_recon=recon,
+                           hs=m.smoothing_lengths(dt_))
         else:
-            self.k.forces(st.x, st.v, m.mass, st.rho, c, m.h, st.sig, R, pairs.rows, pairs.j, pairs.w, pairs.fw,
+            self.k.forces(st.x, st.v, m.mass, st.rho, c, m.smoothing_lengths(dt_), st.sig, R, pairs.rows, pairs.j,
+                          pairs.w, pairs.fw,
                           self._buf("C", (n, 3, 3), dt_), s.kernel_correction, s.av_alpha, s.av_beta, as_n, m.w_dp,
                           st.acc, pav, pas, self._buf("B", (n, 3, 3), dt_), self._buf("A", (n, 5), np.float64),
                           pairs.band, L=self._buf("L", (n, 3, 3), dt_), av_recon=recon)

@@ -115,10 +115,41 @@ def fill_neighbours(x, lo, cell_size, ncell, order, cell_start, radius, h, kerne
 
 
 @_TwoWay
-def fill_from_candidates(x, crows, cj, radius, h, kernel, with_w, rows, jlist, w, fw):
+def count_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, counts):
+    """Number of particles within h_i + h_j + pad of each particle (count_var_body)."""
+    for i in nb.prange(x.shape[0]):
+        counts[i] = dev.count_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax)
+
+
+@_TwoWay
+def fill_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, kernel, with_values,
+                        rows, jlist, w, fw):
+    """Neighbours within h_i + h_j + pad, W and F at h_ij (fill_var_body; compact rows)."""
+    for i in nb.prange(x.shape[0]):
+        dev.fill_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, kernel,
+                          with_values, rows, jlist, w, fw)
+
+
+@nb.njit(cache=True)
+def cell_max_h(x, lo, cell_size, ncell, hs):
+    """The largest smoothing length of the particles in each cell (0 for an empty cell)."""
+    out = np.zeros(ncell[0] * ncell[1] * ncell[2], dtype=np.float64)
+    for i in range(x.shape[0]):
+        cx = min(int((x[i, 0] - lo[0]) / cell_size[0]), ncell[0] - 1)
+        cy = min(int((x[i, 1] - lo[1]) / cell_size[1]), ncell[1] - 1)
+        cz = min(int((x[i, 2] - lo[2]) / cell_size[2]), ncell[2] - 1)
+        c = (cz * ncell[1] + cy) * ncell[0] + cx
+        out[c] = max(out[c], hs[i])
+    return out
+
+
+@_TwoWay
+def fill_from_candidates(x, crows, cj, radius, h, hs, kernel, with_w, rows, jlist, w, fw):
     """The current pairs with the gradient factor (and W when with_w), from the candidates,
     in the candidates' slots; sets rows (fill_candidates_body). Over blocks of 64
-    particles, each with scratch as long as the longest candidate row."""
+    particles, each with scratch as long as the longest candidate row. hs: each
+    particle's smoothing length for a multi-resolution model (pairs within h_i + h_j,
+    kernels at h_ij), or empty for one h (pairs within ``radius``, kernels at h)."""
     r2max = radius * radius
     n = x.shape[0]
     width = 1
@@ -129,8 +160,11 @@ def fill_from_candidates(x, crows, cj, radius, h, kernel, with_w, rows, jlist, w
         r2s = np.empty(width, dtype=x.dtype)
         fs = np.empty(width, dtype=fw.dtype)
         ws = np.empty(width, dtype=fw.dtype)
+        ihs = np.empty(width, dtype=x.dtype)
+        cuts = np.empty(width, dtype=x.dtype)
         for i in range(64 * blk, min(64 * blk + 64, n)):
-            dev.fill_candidates_body(i, x, crows, cj, r2max, h, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws)
+            dev.fill_candidates_body(i, x, crows, cj, r2max, h, hs, kernel, with_w, rows, jlist, w, fw, r2s, fs, ws,
+                                     ihs, cuts)
 
 
 @_TwoWay
@@ -167,18 +201,18 @@ def gradient(x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, a
                           S, Q)
 
 
-def _forces_full(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+def _forces_full(x, v, m, rho, c_sound, hs, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                  w_dp, acc, power_av, power_as, B, L, av_recon):
     """Full rows: B per particle, then forces_body (compiled serial, and parallel for
     neighbour lists whose index band is too wide for the half-pair loop)."""
     for i in nb.prange(x.shape[0]):
         dev.stress_term_body(i, sig, C, rho, use_correction, B)
     for i in nb.prange(x.shape[0]):
-        dev.forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        dev.forces_body(i, x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                         power_av, power_as, L, av_recon)
 
 
-def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+def _forces_half(x, v, m, rho, c_sound, hs, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                  w_dp, acc, power_av, power_as, B, L, av_recon, A, nchunk):
     """Each pair once (forces_half_body), on all cores, into one float64 accumulator A (n, 5).
 
@@ -198,7 +232,7 @@ def _forces_half(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_co
         for k in nb.prange((nchunk - colour + 1) // 2):
             t = 2 * k + colour
             for i in range(t * size, min(t * size + size, n)):
-                dev.forces_half_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n,
+                dev.forces_half_body(i, x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n,
                                      w_dp, A, L, av_recon)
     for i in nb.prange(n):
         acc[i, 0] = A[i, 0]
@@ -257,6 +291,8 @@ class _Forces:
     order. A list whose index band leaves fewer than two chunks (particles not ordered in
     space) runs full rows in parallel.
 
+    h: the smoothing length, or each particle's (n,) for a multi-resolution model.
+
     Call: forces(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction,
     av_alpha, av_beta, as_n, w_dp, acc, power_av, power_as, B=None, A=None, band=-1, L=None,
     av_recon=0.0), with B (n, 3, 3) and A (n, 5) float64 reusable work arrays (made when
@@ -282,7 +318,8 @@ class _Forces:
         if B is None:
             B = np.empty((n, 3, 3), dtype=sig.dtype)
         L, av_recon = _velocity_gradients(L, av_recon, x)
-        args = (x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
+        hs = smoothing_lengths(h, n, x.dtype)
+        args = (x, v, m, rho, c_sound, hs, sig, R, rows, jlist, w, fw, C, use_correction, av_alpha, av_beta, as_n,
                 w_dp, acc, power_av, power_as, B, L, av_recon)
         if n < SERIAL_BELOW:
             return self.serial(*args)
@@ -292,6 +329,18 @@ class _Forces:
         if A is None or A.shape[0] != n:
             A = np.empty((n, 5))
         return self.parallel(*args, A, nchunk)
+
+
+def smoothing_lengths(h, n: int, dtype) -> np.ndarray:
+    """Each particle's smoothing length (n,) in the state's dtype, from one h or an (n,)
+    array (the pair loops read hs[i] and hs[j]; for one h they are all the same value,
+    and 0.5 (h + h) is h exactly)."""
+    if np.ndim(h) == 0:
+        return np.full(n, h, dtype=dtype)
+    hs = np.asarray(h)
+    if hs.shape != (n,):
+        raise ValueError(f"h has shape {hs.shape}; give one smoothing length or one per particle ({n},)")
+    return hs if hs.dtype == np.dtype(dtype) else hs.astype(dtype)
 
 
 def _velocity_gradients(L, av_recon, x):
@@ -347,19 +396,22 @@ def pair_vectors2(x, rows, jlist, fw, h, A3, n_rows, g):
 
 
 def forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
-            power_av, power_as, S2=None, L=None, av_recon=0.0):
+            power_av, power_as, S2=None, L=None, av_recon=0.0, hs=None):
     """Accelerations with the second-order correction: S2 = sigma A3 / rho^2 per particle
     (into ``S2`` (n, 3, 9) when given), then the pair sums (forces2_body), over blocks of
-    64 particles (one scratch array each). L, av_recon: as for :data:`forces`."""
+    64 particles (one scratch array each). L, av_recon: as for :data:`forces`. h: the
+    basis's scale (the one gradient2 used); hs: each particle's smoothing length (the
+    stabilisation's; None: h for all)."""
     if S2 is None:
         S2 = np.empty((x.shape[0], 3, 9), dtype=sig.dtype)
     L, av_recon = _velocity_gradients(L, av_recon, x)
-    _forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+    hs = smoothing_lengths(h if hs is None else hs, x.shape[0], x.dtype)
+    _forces2(x, v, m, rho, c_sound, h, hs, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc, power_av,
              power_as, S2, L, av_recon)
 
 
 @_heavy
-def _forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
+def _forces2(x, v, m, rho, c_sound, h, hs, sig, R, rows, jlist, w, fw, A3, av_alpha, av_beta, as_n, w_dp, acc,
              power_av, power_as, S2, L, av_recon):
     """forces2's compiled loops."""
     n = x.shape[0]
@@ -369,7 +421,7 @@ def _forces2(x, v, m, rho, c_sound, h, sig, R, rows, jlist, w, fw, A3, av_alpha,
     for blk in nb.prange(nblock):
         P = np.empty(9)
         for i in range(64 * blk, min(64 * blk + 64, n)):
-            dev.forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp,
+            dev.forces2_body(i, x, v, m, rho, c_sound, h, hs, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp,
                              acc, power_av, power_as, P, L, av_recon)
 
 

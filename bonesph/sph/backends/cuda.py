@@ -53,6 +53,7 @@ class CudaBackend:
         self.stress_scale = d(np.ascontiguousarray(model.stress_scale, dtype=np.float64))
         self.strain_scale = d(np.ascontiguousarray(model.strain_scale, dtype=np.float64))
         self.c_sound = d(model.c_sound)
+        self.hs = d(model.smoothing_lengths(np.float64))
         c = model.constraints
         self.fixed, self.roller, self.pres, self.pres_v = (d(c.fixed), d(c.roller), d(c.prescribed),
                                                            d(c.prescribed_velocity))
@@ -127,17 +128,20 @@ class CudaBackend:
         self.k.k_drift[self._bl(), self.k.THREADS](self.x, self.v, dt)
 
     def neighbours(self, st: State):
-        """Cell list and the pairs' kernel values on the device: (rows, j, w, fw)."""
+        """Cell list and the pairs' kernel values on the device: (rows, j, w, fw). A
+        multi-resolution model's cells are its smallest pair's support, each particle
+        scanning its own reach over them (scan_neighbours_var)."""
+        from bonesph.sph.backends import cpu_loops
         from bonesph.sph.kernels import KERNEL_IDS
         from bonesph.sph.neighbours import compact_rows
 
-        cuda, k, n = self.cuda, self.k, self.n
-        h = self.m.h
-        radius = 2.0 * h
+        cuda, k, n, m = self.cuda, self.k, self.n, self.m
+        hs = m.smoothing_lengths(np.float64)
+        edge = 2.0 * (float(hs.min()) if m.multi_resolution else m.h)
         x = self.x.copy_to_host()
         lo = x.min(axis=0) - 1e-9
-        ncell = np.maximum(((x.max(axis=0) - lo) / radius).astype(np.int64) + 1, 1)
-        cell_size = np.maximum((x.max(axis=0) - lo) / ncell + 1e-12, radius)
+        ncell = np.maximum(((x.max(axis=0) - lo) / edge).astype(np.int64) + 1, 1)
+        cell_size = np.maximum((x.max(axis=0) - lo) / ncell + 1e-12, edge)
         nc = int(np.prod(ncell))
         d_lo, d_cs, d_nc = cuda.to_device(lo), cuda.to_device(cell_size), cuda.to_device(ncell)
         cid = cuda.device_array(n, np.int64)
@@ -150,7 +154,13 @@ class CudaBackend:
         order = cuda.device_array(n, np.int64)
         k.k_place[bl, k.THREADS](cid, cursor, order)
         nb_counts = cuda.device_array(n, np.int64)
-        k.k_count[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, nb_counts)
+        grid = (self.x, d_lo, d_cs, d_nc, order, cell_start)
+        if m.multi_resolution:
+            reach = int(np.ceil(2.0 * float(hs.max()) / float(cell_size.min())))
+            var = (self.hs, 0.0, reach, cuda.to_device(cpu_loops.cell_max_h(x, lo, cell_size, ncell, hs)))
+            k.k_count_var[bl, k.THREADS](*grid, *var, nb_counts)
+        else:
+            k.k_count[bl, k.THREADS](*grid, edge * edge, nb_counts)
         c = nb_counts.copy_to_host()
         if c.max(initial=0) > 200:
             raise SolverError(f"neighbour overflow on the GPU: {int(c.max())} neighbours (limit 200)")
@@ -160,8 +170,11 @@ class CudaBackend:
         jlist = cuda.device_array(max(npairs, 1), np.int32)
         w = cuda.device_array(max(npairs, 1))
         fw = cuda.device_array(max(npairs, 1))
-        k.k_fill[bl, k.THREADS](self.x, d_lo, d_cs, d_nc, order, cell_start, radius * radius, h,
-                                KERNEL_IDS[self.m.settings.kernel], True, rows, jlist, w, fw)
+        kern = KERNEL_IDS[m.settings.kernel]
+        if m.multi_resolution:
+            k.k_fill_var[bl, k.THREADS](*grid, *var, kern, True, rows, jlist, w, fw)
+        else:
+            k.k_fill[bl, k.THREADS](*grid, edge * edge, m.h, kern, True, rows, jlist, w, fw)
         self.last_pairs = npairs
         self.pairs = (rows, jlist, w, fw)
         return self.pairs
@@ -212,15 +225,17 @@ class CudaBackend:
         if s.artificial_stress_eps > 0:
             k.k_artificial_stress[bl, k.THREADS](self.sig, self.rho, s.artificial_stress_eps, self.R)
         as_n = int(s.artificial_stress_n) if s.artificial_stress_eps > 0 else 0
+        recon = 1.0 if s.av_reconstruct else 0.0
         if self.second_order:
             k.k_stress_term2[bl, k.THREADS](self.sig, self.C, self.rho, self.B)
-            kern = k.k_forces2
+            k.k_forces2[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.hs, self.B, self.R,
+                                       rows, jlist, w, fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav,
+                                       self.pas, self.L, recon)
         else:
             k.k_stress_term[bl, k.THREADS](self.sig, self.C, self.rho, s.kernel_correction, self.B)
-            kern = k.k_forces
-        kern[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, m.h, self.B, self.R, rows, jlist, w,
-                            fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas, self.L,
-                            1.0 if s.av_reconstruct else 0.0)
+            k.k_forces[bl, k.THREADS](self.x, self.v, self.mass, self.rho, self.c_sound, self.hs, self.B, self.R, rows,
+                                      jlist, w, fw, s.av_alpha, s.av_beta, as_n, m.w_dp, self.acc, self.pav, self.pas,
+                                      self.L, recon)
         return float(k.device_sum(self.pav)), float(k.device_sum(self.pas))
 
     def contact(self, st: State, dt: float, v_reg: float) -> tuple[float, int, float, float, np.ndarray]:

@@ -62,6 +62,22 @@ def k_fill(x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, with_va
 
 
 @cuda.jit
+def k_count_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, counts):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        counts[i] = dev.count_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax)
+
+
+@cuda.jit
+def k_fill_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, kernel, with_values, rows,
+               jlist, w, fw):
+    i = cuda.grid(1)
+    if i < x.shape[0]:
+        dev.fill_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, cell_hmax, kernel,
+                          with_values, rows, jlist, w, fw)
+
+
+@cuda.jit
 def k_gradient(x, v, m, rho, rows, jlist, fw, use_correction, det_min, s_min, C, active, L):
     i = cuda.grid(1)
     if i < x.shape[0]:
@@ -80,11 +96,11 @@ def k_stress_term(sig, C, rho, use_correction, B):
 
 
 @cuda.jit
-def k_forces(x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
+def k_forces(x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
              power_as, L, av_recon):
     i = cuda.grid(1)
     if i < x.shape[0]:
-        dev.forces_body(i, x, v, m, rho, c_sound, h, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        dev.forces_body(i, x, v, m, rho, c_sound, hs, B, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                         power_av, power_as, L, av_recon)
 
 
@@ -115,12 +131,12 @@ def k_stress_term2(sig, A3, rho, S2):
 
 
 @cuda.jit
-def k_forces2(x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc, power_av,
-              power_as, L, av_recon):
+def k_forces2(x, v, m, rho, c_sound, h, hs, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+              power_av, power_as, L, av_recon):
     i = cuda.grid(1)
     if i < x.shape[0]:
         P = cuda.local.array(9, float64)
-        dev.forces2_body(i, x, v, m, rho, c_sound, h, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
+        dev.forces2_body(i, x, v, m, rho, c_sound, h, hs, S2, R, rows, jlist, w, fw, av_alpha, av_beta, as_n, w_dp, acc,
                          power_av, power_as, P, L, av_recon)
 
 
