@@ -38,9 +38,23 @@ SCRIPT = textwrap.dedent('''
         walls = dict(roller=side, roller_axes=np.array([True, False, False]), roller_friction=0.4)
     lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
                  contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05, fixed=bottom, **walls)
-    settings = quasi_static_settings(artificial_stress_eps=0.3, damping_per_s=1e5, correction_order=int(sys.argv[1]),
+    multires = len(sys.argv) > 3 and sys.argv[3] == "multires"  # particles of two sizes
+    settings = quasi_static_settings(artificial_stress_eps=0.0 if multires else 0.3, damping_per_s=1e5,
+                                     correction_order=int(sys.argv[1]),
                                      av_reconstruct=crush)  # the crushing run checks the reconstructed viscosity too
-    if crush:
+    if multires:  # the block on a layer of particles of 2 dx (their own h, 2 h)
+        from bonesph.sph.model import build_model
+        xc = lattice(3, 3, 2, 2 * dx, origin=(-0.05, -0.05, 4 * dx))
+        x = np.concatenate([x, xc])
+        nf = x.shape[0] - xc.shape[0]
+        vol = np.concatenate([np.full(nf, dx**3), np.full(xc.shape[0], 8 * dx**3)])
+        hsc = np.concatenate([np.ones(nf), np.full(xc.shape[0], 2.0)])
+        lo = Loading(indenter=punch, indenter_speed_mm_s=2000.0, friction_coefficient=0.15,
+                     contact_stiffness_n_per_mm=30.0, contact_radius_mm=0.05,
+                     fixed=np.flatnonzero(x[:, 2] > 6 * dx))
+        model = build_model(x, spacing_mm=dx, materials=[("bone", svm, par, np.arange(x.shape[0]))],
+                            settings=settings, loading=lo, volumes=vol, h_scale=hsc)
+    elif crush:
         from bonesph.sph.materials import crushable_bone as cb
         from bonesph.sph.model import build_model
         phi = np.random.default_rng(0).uniform(0.3, 1.0, x.shape[0])
@@ -103,6 +117,15 @@ def test_cuda_simulator_matches_cpu_with_crushing_bone():
     on the device against the CPU."""
     worst, e, _, k_max, out = _simulated("1", "0.15", "crush")
     assert k_max > 0, "the bone must yield for the crush to be checked"
+    assert worst < 1e-9, out
+    assert e < 1e-9, out
+
+
+def test_cuda_simulator_matches_cpu_with_particles_of_two_sizes():
+    """A multi-resolution model (a layer of particles of 2 dx under the block): the
+    device's variable-h neighbour search and pair loops against the CPU's Verlet path."""
+    worst, e, n_contact, k_max, out = _simulated("1", "0.15", "multires")
+    assert n_contact > 0 and k_max > 0, out
     assert worst < 1e-9, out
     assert e < 1e-9, out
 
