@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def study_case(row: int, *, jacket: str, speed_fraction: float, cfl: float | None, resin_coarsening: int = 1,
-               pool: int = 4) -> dict:
+               pool: int = 4, resin_fine_layers: int = 0) -> dict:
     """The case dict of specimen ``row`` in the study's configuration (cfl None: the
     solver's default; resin_coarsening k > 1: the resin as particles of k times the
     spacing; pool: voxels per particle, 4 the study's 0.139 mm)."""
@@ -37,7 +37,8 @@ def study_case(row: int, *, jacket: str, speed_fraction: float, cfl: float | Non
     data = {"name": "study-config", "_base_dir": str(ROOT / "validation"),
             "base": {"specimen": {"size_mm": [10.0, 10.0, 20.0], "pool": pool, "fill_fraction": 0.5,
                                   "jacket": jacket, "resin_mm": 1.0, "seed": 0,
-                                  **({"resin_coarsening": resin_coarsening} if resin_coarsening > 1 else {})},
+                                  **({"resin_coarsening": resin_coarsening, "resin_fine_layers": resin_fine_layers}
+                                     if resin_coarsening > 1 else {})},
                      "indenter": {"diameter_mm": 5.0, "vertex_angle_deg": 55.0, "friction": 0.15},
                      "loading": {"depth_mm": 10.0, "speed_fraction": speed_fraction},
                      "solver": {"cfl": cfl},
@@ -106,11 +107,12 @@ def main() -> None:
     ap.add_argument("--full", type=Path, default=None)
     ap.add_argument("--resin-coarsening", type=int, default=1, help="resin particles of k x the spacing (1: the study's)")
     ap.add_argument("--pool", type=int, default=4, help="voxels per particle (4: the study's 0.139 mm)")
+    ap.add_argument("--resin-fine-layers", type=int, default=0, help="resin layers next to the bone kept fine")
     a = ap.parse_args()
     rows = []
     for row in a.specimens:
         d = study_case(row, jacket=a.jacket, speed_fraction=a.speed_fraction, cfl=a.cfl,
-                       resin_coarsening=a.resin_coarsening, pool=a.pool)
+                       resin_coarsening=a.resin_coarsening, pool=a.pool, resin_fine_layers=a.resin_fine_layers)
         r = full(d, a.full) if a.full else project(d, a.steps)
         rows.append(r)
         print(json.dumps(r, indent=1), flush=True)

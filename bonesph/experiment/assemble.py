@@ -64,41 +64,49 @@ def _check_materials(case: Case) -> None:
 
 
 def coarsen_resin(x: np.ndarray, vols: np.ndarray, mid: np.ndarray, phi: np.ndarray, bone_box, dx: float,
-                  k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  k: int, fine_layers: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The resin jacket's lattice sites merged k x k x k into particles of spacing k dx.
 
-    The groups are counted outward from each face of the bone block (and from its low
-    corner along the faces), so no coarse particle straddles the bone's surface; a group
-    cut by the jacket's outer face or a block side not a multiple of k keeps only its
-    sites (a smaller particle: the resin's volume and mass are exactly those of the fine
-    jacket). Each coarse particle sits at its sites' centroid with their summed volume
-    and the smoothing length k h (h_scale k). Returns (x, volumes, material ids, bone
-    fractions, h_scale) with the bone particles unchanged and first.
+    The ``fine_layers`` layers of resin next to the bone stay at the bone's spacing (the
+    bond between bone and resin at one resolution). Beyond them the groups are counted
+    outward from each face (and from the bone block's low corner along the faces), so no
+    coarse particle straddles the bone's surface or the fine layers; a group cut by the
+    jacket's outer face or a block side not a multiple of k keeps only its sites (a
+    smaller particle: the resin's volume and mass are exactly those of the fine jacket).
+    Each coarse particle sits at its sites' centroid with their summed volume and the
+    smoothing length k h (h_scale k). Returns (x, volumes, material ids, bone fractions,
+    h_scale) with the bone particles and the fine resin unchanged and first.
     """
     from bonesph.specimen.model import RESIN
 
     lo = np.asarray(bone_box[0], float)
     hi = np.asarray(bone_box[1], float)
     resin = mid == RESIN
+    idx = np.flatnonzero(resin)
     xr = x[resin]
     keys = np.empty((xr.shape[0], 3), np.int64)
+    depth = np.zeros(xr.shape[0], np.int64)  # layers out from the bone block (1: touching it)
+    f = int(fine_layers)
     for a in range(3):
         g = int(round((hi[a] - lo[a]) / dx))
         i = np.floor((xr[:, a] - lo[a]) / dx).astype(np.int64)  # the fine site index (a centre: no tie)
         below, above = i < 0, i >= g
-        sub = np.where(below, np.floor_divide(i, k), np.where(above, np.floor_divide(i - g, k), i // k))
+        depth = np.maximum(depth, np.where(below, -i, np.where(above, i - g + 1, 0)))
+        sub = np.where(below, np.floor_divide(i + f, k), np.where(above, np.floor_divide(i - g - f, k), i // k))
         zone = np.where(below, 0, np.where(above, 2, 1))
         keys[:, a] = zone * (1 << 20) + sub + (1 << 19)
-    _, group, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    merge = depth > f
+    _, group, counts = np.unique(keys[merge], axis=0, return_inverse=True, return_counts=True)
     group = group.ravel()
     ng = counts.size
-    vr = vols[resin]
+    vr = vols[idx[merge]]
+    xm = xr[merge]
     vg = np.bincount(group, weights=vr, minlength=ng)
-    xg = np.stack([np.bincount(group, weights=vr * xr[:, a], minlength=ng) for a in range(3)], axis=1) / vg[:, None]
-    keep = ~resin
-    x_out = np.concatenate([x[keep], xg])
-    return (x_out, np.concatenate([vols[keep], vg]), np.concatenate([mid[keep], np.full(ng, RESIN, mid.dtype)]),
-            np.concatenate([phi[keep], np.ones(ng)]),
+    xg = np.stack([np.bincount(group, weights=vr * xm[:, a], minlength=ng) for a in range(3)], axis=1) / vg[:, None]
+    keep = np.ones(x.shape[0], bool)
+    keep[idx[merge]] = False
+    return (np.concatenate([x[keep], xg]), np.concatenate([vols[keep], vg]),
+            np.concatenate([mid[keep], np.full(ng, RESIN, mid.dtype)]), np.concatenate([phi[keep], np.ones(ng)]),
             np.concatenate([np.ones(int(keep.sum())), np.full(ng, float(k))]))
 
 
@@ -279,7 +287,8 @@ def build_experiment(case: Case, specimen) -> Experiment:
     hsc = None
     k_resin = int(case.specimen.resin_coarsening)
     if jacket == "particles" and k_resin > 1 and np.any(mid == RESIN):
-        x, vols, mid, phi, hsc = coarsen_resin(x, vols, mid, phi, specimen.bone_box_mm, dx, k_resin)
+        x, vols, mid, phi, hsc = coarsen_resin(x, vols, mid, phi, specimen.bone_box_mm, dx, k_resin,
+                                               case.specimen.resin_fine_layers)
     bone = np.flatnonzero(mid == BONE)
     resin = np.flatnonzero(mid == RESIN)
     if bone.size == 0:
@@ -374,7 +383,8 @@ def build_experiment(case: Case, specimen) -> Experiment:
                         stress_scale=scale, strain_scale=strain, bone_fraction=fraction, h_scale=hsc)
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
-        "resin_particles": int(resin.size), "resin_coarsening": k_resin if hsc is not None else 1, "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
+        "resin_particles": int(resin.size), "resin_coarsening": k_resin if hsc is not None else 1,
+        "resin_fine_layers": int(case.specimen.resin_fine_layers) if hsc is not None else None, "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
         "travel_mm": travel, "max_travel_mm": max_travel, "depth_from": lo.depth_from, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
         "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
         "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),

@@ -41,7 +41,7 @@ __all__ = ["Case", "load_case", "parse_case", "resolved_toml", "example_case", "
 #: What a run reads of a specimen section besides the specimen itself when the specimen
 #: is a file (the pooling is in the file): the jacket and the fill rule.
 RUN_SPECIMEN_KEYS = ("resin_mm", "jacket", "wall_friction", "resin_bottom", "fill_rule", "partial_exponent",
-                     "partial_strength_ratio", "resin_coarsening")
+                     "partial_strength_ratio", "resin_coarsening", "resin_fine_layers")
 #: The fill fraction of each fill rule when the case gives none (specimen.fill_fraction).
 DEFAULT_FILL_FRACTION = {"study": 0.5, "partial": 0.2}
 #: the study's specimen table (packaged: bonesph/data/kulper2017_specimens.csv, the
@@ -152,6 +152,9 @@ class SpecimenSection(_Section):
         1, description="jacket = 'particles': the resin as particles of k times the bone's spacing (k x k x k fine "
                        "jacket sites merged: the same resin volume and mass, smoothing length k h; a multi-"
                        "resolution model, bonesph.sph.model.Model.h_particle). 1: the study's, one spacing")
+    resin_fine_layers: int = Field(
+        0, description="resin_coarsening > 1: the layers of resin next to the bone kept at the bone's spacing (the "
+                       "bone-resin bond at one resolution); the coarse particles begin beyond them")
 
     @property
     def fill(self) -> float:
@@ -195,6 +198,8 @@ class SpecimenSection(_Section):
         if not 1 <= self.resin_coarsening <= 4:
             raise ValueError(f"resin_coarsening = {self.resin_coarsening} must be 1 (the study's resin particles) "
                              "to 4 (particles of 4 x the spacing)")
+        if self.resin_fine_layers < 0:
+            raise ValueError(f"resin_fine_layers = {self.resin_fine_layers} must be >= 0")
         if self.resin_coarsening > 1 and self.jacket != "particles":
             raise ValueError(f"resin_coarsening coarsens the resin particles (jacket = 'particles'), not jacket = "
                              f"'{self.jacket}': set jacket = 'particles' or leave resin_coarsening out")

@@ -266,16 +266,16 @@ def jacketed(tmp_path_factory):
     from bonesph.experiment.assemble import build_experiment, build_specimen
     from bonesph.experiment.case import parse_case
 
-    def case(k):
+    def case(k, fine=0):
         return parse_case({
             "name": f"k{k}", "specimen": {"source": "synthetic", "bv_tv": 0.25, "tb_th_mm": 0.22, "tb_sp_mm": 0.45,
                                           "size_mm": [2.2, 2.2, 2.5], "resin_mm": 0.4, "seed": 1,
-                                          "resin_coarsening": k},
+                                          "resin_coarsening": k, "resin_fine_layers": fine},
             "indenter": {"tip": "cone", "diameter_mm": 1.0, "friction": 0.2},
             "loading": {"depth_mm": 0.8, "depth_from": "contact"}}, source="test")
     c1 = case(1)
     spec = build_specimen(c1)
-    return build_experiment(c1, spec), build_experiment(case(2), spec)
+    return build_experiment(c1, spec), build_experiment(case(2), spec), build_experiment(case(2, 1), spec)
 
 
 def test_coarse_resin_keeps_the_jackets_volume_mass_and_support(jacketed):
@@ -284,7 +284,7 @@ def test_coarse_resin_keeps_the_jackets_volume_mass_and_support(jacketed):
     each with 2 h; the coarse bottom layer fixed like the fine one; and a step runs."""
     from bonesph.sph.step import make_stepper
 
-    fine, coarse = jacketed
+    fine, coarse, _ = jacketed
     mf, mc = fine.model, coarse.model
     bf = mf.materials[0].idx
     bc = mc.materials[0].idx
@@ -324,3 +324,21 @@ def test_resin_coarsening_needs_resin_particles():
     with pytest.raises(InputError, match="resin_coarsening = 7"):
         parse_case({"name": "x", "specimen": {"source": "synthetic", "specimen_row": 1, "resin_coarsening": 7}},
                    source="test")
+
+
+def test_resin_fine_layers_keep_the_bond_at_the_bones_spacing(jacketed):
+    """resin_fine_layers 1: the resin layer touching the bone as it was (its sites, h),
+    the rest coarse; the jacket's volume and mass as the fine one's."""
+    fine, _, mixed = jacketed
+    mf, mm = fine.model, mixed.model
+    rf, rm = mf.materials[1].idx, mm.materials[1].idx
+    assert mm.volume0[rm].sum() == pytest.approx(mf.volume0[rf].sum(), rel=1e-12)
+    assert mm.mass[rm].sum() == pytest.approx(mf.mass[rf].sum(), rel=1e-12)
+    small = rm[mm.h_particle[rm] == mm.h]
+    big = rm[mm.h_particle[rm] == 2 * mm.h]
+    assert small.size > 0 and big.size > 0 and small.size + big.size == rm.size
+    # the kept layer: resin sites of the fine model within one spacing of the bone
+    blo, bhi = (np.asarray(b, float) for b in fine.specimen.bone_box_mm)
+    out = np.maximum(blo - mf.x0[rf], mf.x0[rf] - bhi).max(axis=1)  # how far out of the bone block
+    first = rf[out < mf.spacing_mm]
+    np.testing.assert_allclose(np.sort(mm.x0[small], axis=0), np.sort(mf.x0[first], axis=0), atol=1e-12)
