@@ -105,7 +105,8 @@ def main() -> None:
     ap.add_argument("--speed-fraction", type=float, default=0.01)
     ap.add_argument("--cfl", type=float, default=None, help="default: the solver's")
     ap.add_argument("--full", type=Path, default=None)
-    ap.add_argument("--resin-coarsening", type=int, default=1, help="resin particles of k x the spacing (1: the study's)")
+    ap.add_argument("--resin-coarsening", type=int, default=1,
+                    help="resin particles of k x the spacing (1: the study's)")
     ap.add_argument("--pool", type=int, default=4, help="voxels per particle (4: the study's 0.139 mm)")
     ap.add_argument("--resin-fine-layers", type=int, default=0, help="resin layers next to the bone kept fine")
     a = ap.parse_args()

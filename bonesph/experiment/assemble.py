@@ -384,7 +384,8 @@ def build_experiment(case: Case, specimen) -> Experiment:
     derived = {
         "spacing_mm": dx, "particles": int(model.n), "bone_particles": int(bone.size),
         "resin_particles": int(resin.size), "resin_coarsening": k_resin if hsc is not None else 1,
-        "resin_fine_layers": int(case.specimen.resin_fine_layers) if hsc is not None else None, "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
+        "resin_fine_layers": int(case.specimen.resin_fine_layers) if hsc is not None else None,
+        "indenter_centre_xy_mm": [cx, cy], "start_gap_mm": gap,
         "travel_mm": travel, "max_travel_mm": max_travel, "depth_from": lo.depth_from, "speed_mm_s": speed, "speed_over_bone_wave_speed": speed / bpar.wave_speed,
         "bone_wave_speed_mm_s": bpar.wave_speed, "resin_mass_scaling": scaling,
         "contact_stiffness_n_per_mm": k_contact, "fixed_particles": int(bottom.size),

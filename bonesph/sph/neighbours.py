@@ -115,7 +115,6 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
                                      max_per_particle, values)
     radius = 2.0 * h if radius is None else radius
     x = np.ascontiguousarray(x)
-    _check_finite(x)
     lo, cell_size, ncell = _grid(x, radius)
     order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
     counts = np.empty(x.shape[0], dtype=np.int64)
@@ -125,10 +124,11 @@ def build_neighbours(x: np.ndarray, h: float, kernel: int = 0, *, max_per_partic
     return NeighbourList(rows=rows, j=j, w=w, fw=fw)
 
 
-def _check_finite(x: np.ndarray) -> None:
-    """A non-finite position is a run gone unstable: NaN would size the cell grid from
-    garbage and fail as an allocation of terabytes."""
-    if not np.isfinite(x).all():
+def _check_finite(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """A non-finite position (lo, hi: x's min and max, which carry NaN and inf) is a run
+    gone unstable: NaN would size the cell grid from garbage and fail as an allocation of
+    terabytes."""
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         from bonesph.errors import SolverError
 
         bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
@@ -138,9 +138,11 @@ def _check_finite(x: np.ndarray) -> None:
 
 
 def _grid(x: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(lo, cell_size, ncell) of a cell grid over x with cells of at least ``edge``."""
+    """(lo, cell_size, ncell) of a cell grid over x with cells of at least ``edge``
+    (SolverError for a non-finite position)."""
     lo = x.min(axis=0) - 1e-9
     hi = x.max(axis=0)
+    _check_finite(x, lo, hi)
     ncell = np.maximum(((hi - lo) / edge).astype(np.int64) + 1, 1)
     if int(np.prod(ncell)) > 8 * x.shape[0] + 1000:
         # Sparse clouds: cap the grid; cells larger than the radius stay correct.
@@ -174,13 +176,12 @@ def _build_neighbours_var(x: np.ndarray, hs: np.ndarray, pad: float, kernel: int
     from bonesph.sph.backends import cpu_loops as _cpu
 
     x = np.ascontiguousarray(x)
-    _check_finite(x)
     if hs.shape != (x.shape[0],) or not np.all(hs > 0):
         raise ValueError("hs must hold one positive smoothing length per particle")
     lo, cell_size, ncell = _grid(x, 2.0 * float(hs.min()) + pad)
     reach = int(np.ceil((float(hs.max()) * 2.0 + pad) / float(cell_size.min())))
     order, cell_start = _cpu.cell_sort(x, lo, cell_size, ncell)
-    hmax = _cpu.cell_max_h(x, lo, cell_size, ncell, hs)
+    hmax = _cpu.cell_max_h(order, cell_start, hs)
     counts = np.empty(x.shape[0], dtype=np.int64)
     _cpu.count_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, reach, hmax, counts)
     rows, j, w, fw = _allocate(x, counts, max_per_particle, values)
@@ -222,9 +223,9 @@ class VerletLists:
     def __init__(self, h: float, kernel: int = 0, skin: float = 0.15, kernel_values: bool = True,
                  hs: np.ndarray | None = None) -> None:
         self.h = h
-        self.hs = None if hs is None else np.ascontiguousarray(hs)
-        self._hs_empty = None
-        self.model_id = None  # the model the lists were made for (the stepper's workspace sets it)
+        self.h_particle = hs  # as given (the stepper's workspace compares it with its model's)
+        self.hs = None if hs is None else np.ascontiguousarray(hs, dtype=np.float64)
+        self._hs_as = {}  # hs (or an empty array for one h) in the positions' dtype, for the fill
         self.kernel = kernel
         self.kernel_values = bool(kernel_values)
         self.skin_mm = skin * 2.0 * h
@@ -243,8 +244,7 @@ class VerletLists:
                 _cpu.max_sq_displacement(x, self.x_ref) > (0.5 * self.skin_mm) ** 2:
             self.candidates = build_neighbours(x, self.h, self.kernel, radius=2.0 * self.h + self.skin_mm,
                                                max_per_particle=400, values=False,
-                                               hs=None if self.hs is None else self.hs.astype(np.float64),
-                                               pad=self.skin_mm)
+                                               hs=self.hs, pad=self.skin_mm)
             _cpu.sort_rows(self.candidates.rows, self.candidates.j)
             self.x_ref = x.astype(np.float64)
             self.band = int(_cpu.forward_band(self.candidates.rows, self.candidates.j))
@@ -259,13 +259,9 @@ class VerletLists:
             self._buf = (np.empty((n, 2), dtype=np.int64), np.empty(cap, dtype=np.int32),
                          np.empty(cap if self.kernel_values else 0, dtype=x.dtype), np.empty(cap, dtype=x.dtype))
         rows, j, w, fw = self._buf
-        hs = self.hs
+        hs = self._hs_as.get(x.dtype)
         if hs is None:  # one h: an empty array selects the fill's uniform path
-            if self._hs_empty is None or self._hs_empty.dtype != x.dtype:
-                self._hs_empty = np.empty(0, dtype=x.dtype)
-            hs = self._hs_empty
-        elif hs.dtype != x.dtype:
-            hs = self.hs = hs.astype(x.dtype)
+            hs = self._hs_as[x.dtype] = np.empty(0, x.dtype) if self.hs is None else self.hs.astype(x.dtype)
         _cpu.fill_from_candidates(x, c.rows, c.j, 2.0 * self.h, self.h, hs, self.kernel, self.kernel_values, rows, j,
                                   w, fw)
         return NeighbourList(rows=rows, j=j[:ncand], w=w[:ncand], fw=fw[:ncand], band=self.band)

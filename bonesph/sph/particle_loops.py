@@ -41,7 +41,8 @@ from bonesph.sph.pair_physics import (
 from bonesph.sph.retarget import device_function
 
 __all__ = ["cell_coords", "scan_neighbours", "count_body", "fill_body", "scan_neighbours_var", "count_var_body",
-           "fill_var_body", "kernel_row", "kernel_row_var", "fill_candidates_body", "pair_gradient",
+           "fill_var_body", "store_pair_values", "kernel_row", "kernel_row_var", "fill_candidates_body",
+           "pair_gradient",
            "store3x3", "correction_body", "velocity_gradient_body", "gradient_body", "stress_term_body", "forces_body",
            "forces_half_body", "own_stress_term", "pair_force", "pair_stabilisation", "artificial_stress_body",
            "xsph_body", "split_body", "stress_power_body", "kick_body", "drift_body", "finish_body", "catch_body", "contact_body",
@@ -95,6 +96,18 @@ def scan_neighbours(i, x, lo, cell_size, ncell, order, cell_start, r2max, start,
 def count_body(i, x, lo, cell_size, ncell, order, cell_start, r2max):
     """Number of particles within sqrt(r2max) of particle i, self excluded."""
     return scan_neighbours(i, x, lo, cell_size, ncell, order, cell_start, r2max, 0, order[:0])
+
+
+@device_function
+def store_pair_values(i, j, p, x, kernel, inv_h, w, fw):
+    """w[p] = W(r_ij) and fw[p] = F_ij at 1 / inv_h, r_ij from the positions (the compact
+    fills' slot p)."""
+    d0 = x[i, 0] - x[j, 0]
+    d1 = x[i, 1] - x[j, 1]
+    d2 = x[i, 2] - x[j, 2]
+    wv, f = kernel_pair(kernel, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), inv_h)
+    w[p] = wv
+    fw[p] = f
 
 
 @device_function
@@ -159,12 +172,7 @@ def fill_var_body(i, x, lo, cell_size, ncell, order, cell_start, hs, pad, reach,
     if with_values:
         for p in range(a, a + m):
             j = jlist[p]
-            d0 = x[i, 0] - x[j, 0]
-            d1 = x[i, 1] - x[j, 1]
-            d2 = x[i, 2] - x[j, 2]
-            wv, f = kernel_pair(kernel, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 2.0 / (hs[i] + hs[j]))
-            w[p] = wv
-            fw[p] = f
+            store_pair_values(i, j, p, x, kernel, 2.0 / (hs[i] + hs[j]), w, fw)
 
 
 @device_function
@@ -176,13 +184,7 @@ def fill_body(i, x, lo, cell_size, ncell, order, cell_start, r2max, h, kernel, w
     m = scan_neighbours(i, x, lo, cell_size, ncell, order, cell_start, r2max, a, jlist)
     if with_values:
         for p in range(a, a + m):
-            j = jlist[p]
-            d0 = x[i, 0] - x[j, 0]
-            d1 = x[i, 1] - x[j, 1]
-            d2 = x[i, 2] - x[j, 2]
-            wv, f = kernel_pair(kernel, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1.0 / h)
-            w[p] = wv
-            fw[p] = f
+            store_pair_values(i, jlist[p], p, x, kernel, 1.0 / h, w, fw)
 
 
 @device_function

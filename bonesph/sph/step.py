@@ -89,12 +89,13 @@ class Workspace:
         from bonesph.sph.neighbours import VerletLists
 
         s = model.settings
-        if self.verlet is None or self.verlet.h != model.h or self.verlet.model_id != id(model):
+        # new lists for another h or other particle sizes; a model made from this one by
+        # dataclasses.replace shares its h_particle, and its lists carry over
+        if self.verlet is None or self.verlet.h != model.h or self.verlet.h_particle is not model.h_particle:
             # W_ij only where a term reads it (artificial stress, XSPH)
             self.verlet = VerletLists(model.h, KERNEL_IDS[s.kernel],
                                       kernel_values=s.xsph_eps > 0 or s.artificial_stress_eps > 0,
-                                      hs=model.hs64 if model.multi_resolution else None)
-            self.verlet.model_id = id(model)
+                                      hs=model.h_particle)
         self.pairs = self.verlet.update(x)
         return self.pairs
 

@@ -12,8 +12,8 @@ import numpy as np
 from bonesph.sph.model import Loading
 from bonesph.sph.step import make_stepper
 from bonesph.verification.result import CaseResult, check
-from bonesph.verification.setups import (advance_and_read, case_settings, compress_between_platens, lattice, quasi_static_settings,
-                                         single_material_model)
+from bonesph.verification.setups import (FrontArrivals, advance_and_read, case_settings, compress_between_platens,
+                                         lattice, quasi_static_settings, single_material_model)
 
 __all__: list[str] = []
 
@@ -98,18 +98,11 @@ def p_wave_case(quick: bool, device: str = "cpu") -> list[CaseResult]:
     xs = model.x0
     sel = [np.flatnonzero((np.abs(xs[:, 2] - s) < dx / 2) & (np.abs(xs[:, 0] - 0.3) < 0.11)
                           & (np.abs(xs[:, 1] - 0.3) < 0.11)) for s in stations]
-    arrival = [None, None]
-    prev = [0.0, 0.0]
-    t_prev = 0.0
-    while st.t < 11.0 / c and None in arrival:
+    front = FrontArrivals(len(stations), 0.5 * v0)  # where the front's mid-height passes
+    while st.t < 11.0 / c and not front.complete:
         st = advance_and_read(stp)
-        for k, s in enumerate(sel):
-            vz = float(st.v[s, 2].mean())
-            if arrival[k] is None and vz >= 0.5 * v0:
-                # arrival = where the front's mid-height passes (linear in time)
-                arrival[k] = t_prev + (0.5 * v0 - prev[k]) / (vz - prev[k]) * (st.t - t_prev)
-            prev[k] = vz
-        t_prev = st.t
+        front.update(st.t, [float(st.v[s, 2].mean()) for s in sel])
+    arrival = front.times
     measured = (stations[1] - stations[0]) / (arrival[1] - arrival[0])
     return [check("p_wave_speed", measured, c, 0.03, f"mm/s; column 6x6x{nz}, dx {dx} mm, corrected kernel")]
 

@@ -9,7 +9,7 @@ from bonesph.sph.settings import SolverSettings
 from bonesph.sph.step import Stepper, make_stepper
 
 __all__ = ["lattice", "single_material_model", "quasi_static_settings", "case_settings", "OVERRIDES",
-           "compress_between_platens"]
+           "compress_between_platens", "FrontArrivals"]
 
 #: Settings forced onto every case (benchmarks/stabilisation.py uses it to measure what
 #: each stabilisation parameter does to the verification cases). Empty by default.
@@ -27,6 +27,30 @@ def single_material_model(x: np.ndarray, dx: float, module, params, *, settings:
     """A model of one material over all particles."""
     return build_model(x, spacing_mm=dx, materials=[("solid", module, params, np.arange(len(x)))],
                        settings=settings, loading=loading)
+
+
+class FrontArrivals:
+    """When a wave front passes each of several stations: the first time a station's
+    reading reaches ``level`` (the front's mid-height), interpolated linearly in time
+    between the two steps around it. Feed every step's readings to :meth:`update`;
+    ``times[k]`` stays None until station k is passed."""
+
+    def __init__(self, stations: int, level: float) -> None:
+        self.level = level
+        self.times: list = [None] * stations
+        self._prev = [0.0] * stations
+        self._t = 0.0
+
+    def update(self, t: float, readings) -> None:
+        for k, v in enumerate(readings):
+            if self.times[k] is None and v >= self.level:
+                self.times[k] = self._t + (self.level - self._prev[k]) / (v - self._prev[k]) * (t - self._t)
+            self._prev[k] = v
+        self._t = t
+
+    @property
+    def complete(self) -> bool:
+        return None not in self.times
 
 
 def advance_and_read(stepper: Stepper) -> State:

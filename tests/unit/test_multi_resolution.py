@@ -16,7 +16,7 @@ import pytest
 from bonesph.sph.materials import elastic
 from bonesph.sph.model import Loading, build_model
 from bonesph.sph.settings import SolverSettings
-from bonesph.verification.setups import lattice
+from bonesph.verification.setups import FrontArrivals, lattice
 
 E, NU, RHO = 300.0, 0.3, 1.8e-9
 
@@ -91,12 +91,16 @@ def test_variable_h_verlet_lists_equal_a_fresh_search():
     assert vl.rebuilds == 2
 
 
-def _column_model(dx, n_fine, n_coarse, loading, settings=None):
-    x, vol, hsc, zi = _two_level_column(dx, n_fine, n_coarse)
+def _model(x, dx, loading, settings=None, vol=None, hsc=None):
+    """One elastic material over x (particles of spacing dx, or of their h_scale hsc)."""
     s = settings or SolverSettings(kernel_correction=True, av_alpha=1.0, artificial_stress_eps=0.0)
-    m = build_model(x, spacing_mm=dx, materials=[("solid", elastic, _par(), np.arange(len(x)))], settings=s,
-                    loading=loading, volumes=vol, h_scale=hsc)
-    return m, zi
+    return build_model(x, spacing_mm=dx, materials=[("solid", elastic, _par(), np.arange(len(x)))], settings=s,
+                       loading=loading, volumes=vol, h_scale=hsc)
+
+
+def _column_model(dx, n_fine, n_coarse, loading):
+    x, vol, hsc, zi = _two_level_column(dx, n_fine, n_coarse)
+    return _model(x, dx, loading, vol=vol, hsc=hsc), zi
 
 
 def test_multi_resolution_conserves_momentum_and_energy():
@@ -157,12 +161,12 @@ def test_corrected_gradient_exact_for_linear_fields_across_the_interface():
 def _driven_column(dx, n_fine, n_coarse, v0):
     """The p-wave setup of the verification suite on the two-level column: the first
     fine layer driven at v0 along +z, every particle on rollers (uniaxial strain)."""
-    x, _, _, _ = _two_level_column(dx, n_fine, n_coarse)
+    x, vol, hsc, zi = _two_level_column(dx, n_fine, n_coarse)
     drive = np.flatnonzero(x[:, 2] < dx)
     lo = Loading(prescribed=drive, prescribed_velocity=np.array([0.0, 0.0, v0]), roller=np.arange(len(x)),
                  roller_axes=np.array([True, True, False]))
     s = SolverSettings(kernel_correction=True, av_alpha=0.0, artificial_stress_eps=0.0)
-    return _column_model(dx, n_fine, n_coarse, lo, s)
+    return _model(x, dx, lo, s, vol, hsc), zi
 
 
 def test_compression_wave_crosses_the_interface_without_reflection():
@@ -186,18 +190,12 @@ def test_compression_wave_crosses_the_interface_without_reflection():
     stations = (4.2, 7.8)  # both in the coarse half, a support and more from the interface
     sel = [np.flatnonzero(np.abs(xs[:, 2] - s) < dx + 1e-9) for s in stations]
     fine_sel = np.flatnonzero(np.abs(xs[:, 2] - 1.5) < dx / 2)
-    arrival = [None, None]
-    prev = [0.0, 0.0]
-    t_prev = 0.0
+    front = FrontArrivals(len(stations), 0.5 * v0)  # the verification suite's p-wave reading
+    arrival = front.times
     plateau, fine_after = [], []
     while st.t < 8.6 / c:
         stp.step()
-        for k, s in enumerate(sel):
-            vz = float(st.v[s, 2].mean())
-            if arrival[k] is None and vz >= 0.5 * v0:
-                arrival[k] = t_prev + (0.5 * v0 - prev[k]) / (vz - prev[k]) * (st.t - t_prev)
-            prev[k] = vz
-        t_prev = st.t
+        front.update(st.t, [float(st.v[s, 2].mean()) for s in sel])
         if arrival[0] is not None and st.t > arrival[0] + 1.5 / c:
             plateau.append(float(st.v[sel[0], 2].mean()))
         if st.t > (zi + (zi - 1.5)) / c + 0.5 / c:  # a reflection from the interface would be back at 1.5 mm
@@ -233,8 +231,7 @@ def _static_column(two_level: bool):
     lo = Loading(prescribed=top, prescribed_velocity=np.array([0.0, 0.0, v]), roller=rollers,
                  roller_axes=np.where(np.isin(rollers, bottom)[:, None], True, np.array([True, True, False])))
     s = SolverSettings(kernel_correction=True, av_alpha=1.0, artificial_stress_eps=0.0, damping_per_s=2.0 * c / H)
-    m = build_model(x, spacing_mm=dx, materials=[("solid", elastic, _par(), np.arange(len(x)))], settings=s,
-                    loading=lo, volumes=vol, h_scale=hsc)
+    m = _model(x, dx, lo, s, vol, hsc)
     stp = make_stepper(m)
     st = stp.state
     while st.t < T:

@@ -131,15 +131,14 @@ def fill_neighbours_var(x, lo, cell_size, ncell, order, cell_start, hs, pad, rea
 
 
 @nb.njit(cache=True)
-def cell_max_h(x, lo, cell_size, ncell, hs):
-    """The largest smoothing length of the particles in each cell (0 for an empty cell)."""
-    out = np.zeros(ncell[0] * ncell[1] * ncell[2], dtype=np.float64)
-    for i in range(x.shape[0]):
-        cx = min(int((x[i, 0] - lo[0]) / cell_size[0]), ncell[0] - 1)
-        cy = min(int((x[i, 1] - lo[1]) / cell_size[1]), ncell[1] - 1)
-        cz = min(int((x[i, 2] - lo[2]) / cell_size[2]), ncell[2] - 1)
-        c = (cz * ncell[1] + cy) * ncell[0] + cx
-        out[c] = max(out[c], hs[i])
+def cell_max_h(order, cell_start, hs):
+    """The largest smoothing length of the particles in each cell of a cell_sort (0 for
+    an empty cell)."""
+    nc = cell_start.shape[0] - 1
+    out = np.zeros(nc, dtype=np.float64)
+    for c in range(nc):
+        for p in range(cell_start[c], cell_start[c + 1]):
+            out[c] = max(out[c], hs[order[p]])
     return out
 
 

@@ -157,7 +157,7 @@ class CudaBackend:
         grid = (self.x, d_lo, d_cs, d_nc, order, cell_start)
         if m.multi_resolution:
             reach = int(np.ceil(2.0 * float(hs.max()) / float(cell_size.min())))
-            var = (self.hs, 0.0, reach, cuda.to_device(cpu_loops.cell_max_h(x, lo, cell_size, ncell, hs)))
+            var = (self.hs, 0.0, reach, cuda.to_device(cpu_loops.cell_max_h(order.copy_to_host(), cell_start_h, hs)))
             k.k_count_var[bl, k.THREADS](*grid, *var, nb_counts)
         else:
             k.k_count[bl, k.THREADS](*grid, edge * edge, nb_counts)
